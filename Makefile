@@ -1,0 +1,39 @@
+# pneu_teleop: `make demo` runs the main job, `make test` the whole test suite.
+# Both create .venv/ on first use (`make venv` does only that).
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+PIP_VERSION := 26.3
+DEMO_OUT ?= demo_results
+
+# Isolate DDS: a run never talks to other graphs on this machine.
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_PYTHON_CHECK_FIELDS ?= 1
+
+.PHONY: venv demo test lint bench clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip==$(PIP_VERSION)
+	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+demo: venv
+	$(VENV)/bin/pneu-teleop paper --out $(DEMO_OUT)
+
+test: venv
+	$(PY) -m pytest
+
+lint: venv
+	$(PY) -m pytest -m linter
+
+bench: venv
+	$(PY) benchmark/bench_batch.py
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT) build install log .pytest_cache

@@ -1,0 +1,182 @@
+"""
+The batch engine: many scenarios at once, vectorised with numpy across scenarios.
+
+Scenarios are grouped by what fixes the shape of the computation (sample period, substeps,
+run length, preview, controller mode, nominal N, predictor inputs, number of tissue layers,
+square wave on or off); within a group every per-scenario number (gains, masses,
+disturbance terms, delays, seeds) is an array element. The control laws are the very
+functions the scalar controller calls (:mod:`pneu_teleop.core.control_laws`), and the plant
+and disturbance are element-wise twins of the scalar ones, with the operations in the same
+order, so each scenario's trajectories equal :func:`~pneu_teleop.core.simulation.simulate`
+to the last bit (the test suite checks this).
+"""
+
+import multiprocessing
+import os
+from types import SimpleNamespace
+
+import numpy as np
+
+from pneu_teleop.core.control_laws import (
+    command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
+from pneu_teleop.core.plant import DelaySchedule, PlantArray
+from pneu_teleop.core.simulation import (
+    reference_table, score, SimulationResult, Trajectories)
+
+GAIN_NAMES = ('c1', 'c2', 'c3', 'damping', 'mass', 'piston_area', 'known_disturbance',
+              'pressure_min', 'pressure_max')
+
+# Scenarios simulated together at most (bounds memory: about 60 kB per scenario-second).
+CHUNK = 1024
+
+
+def group_key(scenario):
+    """
+    Return what must be equal for two scenarios to be simulated in one vectorised group.
+
+    :param scenario: a :class:`~pneu_teleop.core.config.Scenario`
+    :returns: a hashable key
+    """
+    controller, plant, reference = scenario.controller, scenario.plant, scenario.reference
+    return (scenario.sample_period, plant.integration_step, reference.samples,
+            reference.preview_steps, controller.mode, controller.delay_steps,
+            controller.predictor_inputs, plant.disturbance.layer_count,
+            plant.disturbance.square_amplitude != 0.0)
+
+
+# Below this many scenarios a second process costs more than it saves.
+PARALLEL_MIN = 64
+
+
+def simulate_batch(scenarios, progress=None, workers=1, trajectories=True):
+    """
+    Simulate many scenarios, vectorised.
+
+    :param scenarios: a list of :class:`~pneu_teleop.core.config.Scenario`
+    :param progress: ``None`` or a function ``progress(done, total)`` called as the work
+        advances, in scenario-samples
+    :param workers: processes to share the groups among (``0``: one per CPU); each runs the
+        same vectorised code on its share, so the results do not depend on this
+    :param trajectories: keep every trajectory (``False``: metrics only, which is all a sweep
+        needs and much less to send between processes)
+    :returns: one :class:`~pneu_teleop.core.simulation.SimulationResult` per scenario, in
+        the order given (``trajectories`` is ``None`` in each when not kept)
+    """
+    workers = workers or os.cpu_count() or 1
+    groups = {}
+    for index, scenario in enumerate(scenarios):
+        groups.setdefault(group_key(scenario), []).append(index)
+    size = CHUNK
+    if workers > 1 and len(scenarios) >= PARALLEL_MIN:
+        size = min(CHUNK, -(-len(scenarios) // workers))
+    chunks = [indices[start:start + size] for indices in groups.values()
+              for start in range(0, len(indices), size)]
+    total = sum(s.reference.samples for s in scenarios)
+    results = [None] * len(scenarios)
+    if workers > 1 and len(chunks) > 1:
+        done = 0
+        context = multiprocessing.get_context('fork')
+        with context.Pool(min(workers, len(chunks))) as pool:
+            jobs = [([scenarios[i] for i in chunk], trajectories) for chunk in chunks]
+            for chunk, chunk_results in zip(chunks, pool.imap(_run_chunk, jobs)):
+                for index, result in zip(chunk, chunk_results):
+                    results[index] = result
+                done += sum(scenarios[i].reference.samples for i in chunk)
+                if progress is not None:
+                    progress(done, total)
+        return results
+    counter = SimpleNamespace(done=0, total=total, report=progress)
+    for chunk in chunks:
+        chunk_results = _run_group([scenarios[i] for i in chunk], counter, trajectories)
+        for index, result in zip(chunk, chunk_results):
+            results[index] = result
+    return results
+
+
+def _run_chunk(job):
+    scenarios, trajectories = job
+    return _run_group(scenarios, SimpleNamespace(done=0, total=0, report=None), trajectories)
+
+
+def _gains(scenarios):
+    gains = SimpleNamespace(
+        **{name: np.array([getattr(s.controller, name) for s in scenarios], dtype=float)
+           for name in GAIN_NAMES})
+    gains.sample_period = scenarios[0].sample_period
+    return gains
+
+
+def _saturation(gains):
+    low, high = gains.pressure_min, gains.pressure_max
+    if np.all(low == -np.inf) and np.all(high == np.inf):
+        return lambda value: value
+    return lambda value: np.minimum(np.maximum(value, low), high)
+
+
+def _reference_columns(scenarios, samples):
+    cache = {}
+    columns = []
+    for scenario in scenarios:
+        key = scenario.reference
+        if key not in cache:
+            cache[key] = reference_table(key, samples)
+        columns.append(cache[key])
+    return [np.array([table[axis] for table in columns], dtype=float).T for axis in range(3)]
+
+
+def _run_group(scenarios, counter, keep=True):
+    first = scenarios[0]
+    count = len(scenarios)
+    samples = first.reference.samples
+    preview = first.reference.preview_steps
+    mode = first.controller.mode
+    steps = first.controller.delay_steps
+    use_issued = first.controller.predictor_inputs == 'issued' and steps > 0
+    predictive = mode in PREDICTIVE_MODES and steps > 0
+    gains = _gains(scenarios)
+    saturate = _saturation(gains)
+    plant = PlantArray([s.plant for s in scenarios])
+    delays = np.stack([DelaySchedule(s.plant).sequence(samples) for s in scenarios], axis=1)
+    pad = max(steps, int(delays.max(initial=0)))
+    issued_log = np.zeros((pad + samples, count))
+    x1_table, x2_table, x3_table = _reference_columns(scenarios, samples)
+    rows = np.arange(count)
+    d_hat = np.zeros(count)
+    shape = (samples, count)
+    x1_rec, x2_rec = np.empty(shape), np.empty(shape)
+    applied_rec, force_rec, estimate_rec = np.empty(shape), np.empty(shape), np.empty(shape)
+    report_every = 100
+    with np.errstate(over='ignore', invalid='ignore'):
+        for k in range(samples):
+            x1, x2 = plant.x1, plant.x2
+            window = (x1_table[k:k + preview + 1], x2_table[k:k + preview + 1],
+                      x3_table[k:k + preview + 1])
+            force_rec[k] = plant.force(k)
+            now = pad + k
+            issued = issued_log[now - steps:now] if use_issued else None
+            pressure = command(gains, mode, steps, x1, x2, d_hat, window, issued, saturate)
+            estimate_rec[k] = disturbance_estimate(gains, d_hat, x2)
+            acting = issued_log[now - steps] if predictive else pressure
+            d_hat = estimator_update(gains, acting, d_hat, x2)
+            issued_log[now] = pressure
+            applied = issued_log[now - delays[k], rows]
+            x1_rec[k], x2_rec[k], applied_rec[k] = x1, x2, applied
+            plant.integrate(k, applied)
+            if counter.report is not None and (k + 1) % report_every == 0:
+                counter.done += report_every * count
+                counter.report(counter.done, counter.total)
+    if counter.report is not None:
+        counter.done += (samples % report_every) * count
+        counter.report(counter.done, counter.total)
+    time = np.arange(samples) * first.sample_period
+    results = []
+    for i, scenario in enumerate(scenarios):
+        trajectories = Trajectories(
+            time=time.copy(), x1_ref=x1_table[:samples, i].copy(),
+            x2_ref=x2_table[:samples, i].copy(), x1=x1_rec[:, i].copy(),
+            x2=x2_rec[:, i].copy(), command=issued_log[pad:, i].copy(),
+            applied=applied_rec[:, i].copy(), disturbance=force_rec[:, i].copy(),
+            estimate=estimate_rec[:, i].copy(), delay=delays[:, i].astype(float))
+        metrics = score(scenario, trajectories)
+        results.append(SimulationResult(scenario, trajectories if keep else None, metrics))
+    return results

@@ -1,0 +1,474 @@
+"""
+Scenario files: ROS 2 parameter files read into validated, typed configurations.
+
+A scenario is an ordinary ROS 2 parameter file::
+
+    /**:
+      ros__parameters:
+        delay_steps: 20
+    controller:
+      ros__parameters:
+        mode: adaptive_predictive
+    plant_simulator:
+      ros__parameters:
+        disturbance:
+          offset: 1.0
+
+The same file is given to ``ros2 run ... --ros-args --params-file FILE``, to the composed
+graph and to the offline simulator. Every value is checked against the parameter table
+(:mod:`pneu_teleop.core.parameters`); a wrong one raises :class:`ConfigError` with one line
+naming the file, the parameter and the rule.
+"""
+
+from dataclasses import dataclass, field
+import math
+import pathlib
+
+from pneu_teleop.core import parameters as P
+from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.core.stability import stability_advisories, stability_violations
+import yaml
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Slave controller settings (DESIGN section 4, ``controller``)."""
+
+    mode: str = 'adaptive_predictive'
+    delay_steps: int = 20
+    c1: float = 25.0
+    c2: float = 40.0
+    c3: float = 30.0
+    damping: float = 10.0
+    mass: float = 1.0
+    piston_area: float = 1.0
+    known_disturbance: float = 0.0
+    predictor_inputs: str = 'control_law'
+    pressure_min: float = -math.inf
+    pressure_max: float = math.inf
+    mode_switch_blend: float = 0.05
+    sample_period: float = 0.001
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """
+    Interaction force model (see :mod:`pneu_teleop.core.disturbance`).
+
+    The layer tuples are all of one length (the number of tissue layers).
+    """
+
+    offset: float = 0.0
+    stiffness: float = 0.0
+    damping: float = 0.0
+    square_amplitude: float = 0.0
+    square_frequency: float = 0.5
+    layer_depths: tuple = ()
+    layer_stiffness: tuple = ()
+    layer_puncture_force: tuple = ()
+    layer_cutting_force: tuple = ()
+    layer_friction: tuple = ()
+    layer_viscous_friction: tuple = ()
+    friction_velocity: float = 1e-3
+
+    @property
+    def layer_count(self):
+        """Return the number of tissue layers of the needle model (0: the paper's model)."""
+        return len(self.layer_depths)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Delayed-pressure actuator simulator settings (``plant_simulator``)."""
+
+    mass: float = 1.0
+    damping: float = 10.0
+    piston_area: float = 1.0
+    delay_steps: int = 20
+    delay_mode: str = 'fixed'
+    delay_min_steps: int = 1
+    seed: int = 0
+    integration_step: float = 1e-5
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    lockstep: bool = False
+    sample_period: float = 0.001
+
+    @property
+    def substeps(self):
+        """Return the number of Euler substeps per sample."""
+        return round(self.sample_period / self.integration_step)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Scripted master trajectory settings (``master_reference``)."""
+
+    trajectory: str = 'ramp'
+    start_time: float = 0.5
+    amplitude: float = 0.01
+    velocity: float = 0.01
+    frequency: float = 0.5
+    waypoint_times: tuple = ()
+    waypoint_positions: tuple = ()
+    duration: float = 3.0
+    preview_steps: int = 20
+    feedforward: bool = True
+    sample_period: float = 0.001
+
+    @property
+    def samples(self):
+        """Return the number of samples K of a run (t_k = k T for k = 0 .. K - 1)."""
+        return round(self.duration / self.sample_period)
+
+
+@dataclass(frozen=True)
+class ReflectorConfig:
+    """Force-feedback settings (``force_reflector``)."""
+
+    source: str = 'sensor'
+    force_scale: float = 1.0
+    cutoff_frequency: float = 20.0
+    force_limit: float = 5.0
+    rate_limit: float = 500.0
+    timeout: float = 0.05
+    sample_period: float = 0.001
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """
+    One scenario: every node's configuration, plus the resolved values they came from.
+
+    :param values: node name -> {parameter name: value}, every declared parameter resolved
+    :param given: section -> {parameter name: value} as written (file, then overrides)
+    :param warnings: advisory messages (e.g. c1 >= 1 / (3 N T))
+    :param source: the file it was read from, or ``''``
+    """
+
+    controller: ControllerConfig
+    plant: PlantConfig
+    reference: ReferenceConfig
+    reflector: ReflectorConfig
+    values: dict
+    given: dict
+    warnings: tuple = ()
+    source: str = ''
+
+    @property
+    def sample_period(self):
+        """Return the shared sample period T (s)."""
+        return self.controller.sample_period
+
+
+def read_parameter_file(path):
+    """
+    Read a ROS 2 parameter file into flat per-node sections.
+
+    :param path: the YAML file
+    :returns: {section: {dotted name: value}}, sections as written (``/**``, ``controller``)
+    :raises ConfigError: unreadable file, bad YAML or a structure that is not a parameter file
+    """
+    path = pathlib.Path(path)
+    try:
+        text = path.read_text(encoding='utf-8')
+    except OSError as error:
+        raise ConfigError(f'{path}: cannot read scenario file: {error.strerror}') from error
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(f'{path}: not valid YAML: {_one_line(error)}') from error
+    if not isinstance(document, dict):
+        raise ConfigError(f'{path}: a parameter file is a mapping of node names to '
+                          f'"ros__parameters" sections')
+    sections = {}
+    for node, body in document.items():
+        if not isinstance(body, dict) or set(body) != {'ros__parameters'}:
+            raise ConfigError(f'{path}: section {node!r} must contain exactly one key, '
+                              f'"ros__parameters"')
+        params = body['ros__parameters'] or {}
+        if not isinstance(params, dict):
+            raise ConfigError(f'{path}: {node}.ros__parameters must be a mapping')
+        sections[str(node)] = _flatten(params, '')
+    return sections
+
+
+def _one_line(error):
+    return ' '.join(str(error).split())
+
+
+def _flatten(mapping, prefix):
+    flat = {}
+    for key, value in mapping.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            flat.update(_flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _section_node(section, source):
+    if section == P.SHARED:
+        return P.SHARED
+    name = section[1:] if section.startswith('/') else section
+    if name in P.NODES:
+        return name
+    raise ConfigError(f'{source}: unknown node section {section!r} '
+                      f'(known: /**, {", ".join(P.NODES)})')
+
+
+def parse_override(text):
+    """
+    Parse a ``--set`` override ``node.param=value`` (``/**.param=value`` for shared values).
+
+    :param text: the override as typed
+    :returns: (node, parameter name, value parsed as a YAML scalar)
+    :raises ConfigError: when it is not of that form
+    """
+    key, sep, raw = text.partition('=')
+    node, dot, name = key.strip().partition('.')
+    if not sep or not dot or not name:
+        raise ConfigError(f'--set {text!r}: expected node.param=value '
+                          f'(e.g. controller.c1=15.0)')
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ''
+    except yaml.YAMLError as error:
+        raise ConfigError(f'--set {text!r}: value is not valid YAML: {_one_line(error)}') \
+            from error
+    return node, name, value
+
+
+def load_scenario(path=None, overrides=(), sections=None):
+    """
+    Read, override, validate and resolve a scenario.
+
+    :param path: a ROS 2 parameter file, or ``None`` for the built-in defaults
+    :param overrides: ``node.param=value`` strings, applied after the file
+    :param sections: already-read sections (instead of ``path``), as from
+        :func:`read_parameter_file`
+    :returns: a :class:`Scenario`
+    :raises ConfigError: naming the file, the parameter and the rule
+    """
+    source = str(path) if path is not None else '<defaults>'
+    if sections is None:
+        sections = read_parameter_file(path) if path is not None else {}
+    given = {node: {} for node in (P.SHARED,) + P.NODES}
+    for section, params in sections.items():
+        given[_section_node(section, source)].update(params)
+    return _scenario(_overridden(given, overrides), source)
+
+
+def with_overrides(scenario, overrides):
+    """
+    Return a copy of a scenario with ``node.param=value`` overrides applied and re-validated.
+
+    Defaults that follow another value (``preview_steps`` follows ``delay_steps``) follow
+    the overridden value too.
+
+    :param scenario: the scenario to copy
+    :param overrides: ``node.param=value`` strings
+    :returns: the new :class:`Scenario`
+    :raises ConfigError: as :func:`load_scenario`
+    """
+    return _scenario(_overridden(scenario.given, overrides), scenario.source)
+
+
+def _overridden(given, overrides):
+    given = {node: dict(params) for node, params in given.items()}
+    for text in overrides:
+        node, name, value = parse_override(text)
+        node = _section_node(node, f'--set {text}')
+        given[node][name] = _as_declared(node, name, value)
+    return given
+
+
+def _as_declared(node, name, value):
+    """Let a command-line override write 15 for the double 15.0 (files must be exact)."""
+    nodes = P.NODES if node == P.SHARED else (node,)
+    specs = [P.node_specs(n)[name] for n in nodes if name in P.node_specs(n)]
+    if not specs or isinstance(value, bool):
+        return value
+    if specs[0].kind == P.DOUBLE and isinstance(value, int):
+        return float(value)
+    if specs[0].kind == P.DOUBLE_ARRAY and isinstance(value, list):
+        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                for v in value]
+    return value
+
+
+def _scenario(given, source):
+    values = resolve_values(given, source)
+    return scenario_from_values(values, given, source)
+
+
+def resolve_values(given, source):
+    """
+    Check every given value against the table and fill in defaults.
+
+    :param given: {node or ``/**``: {name: value}} as written
+    :param source: what to name in error messages
+    :returns: {node: {name: value}} for each node, every declared parameter present
+    :raises ConfigError: unknown name, wrong type or out-of-range value
+    """
+    shared_specs = {spec.name: spec for spec in P.SHARED_PARAMS}
+    shared = {}
+    for name, value in given.get(P.SHARED, {}).items():
+        if not any(name in P.node_specs(node) for node in P.NODES):
+            raise ConfigError(f'{source}: /**.{name}: unknown parameter')
+        spec = shared_specs.get(name)
+        if spec is not None:
+            shared[name] = _checked(spec, value, source, P.SHARED)
+    values = {}
+    for node in P.NODES:
+        specs = P.node_specs(node)
+        own = given.get(node, {})
+        for name in own:
+            if name not in specs:
+                raise ConfigError(f'{source}: {node}.{name}: unknown parameter '
+                                  f'(see "pneu-teleop params")')
+        resolved = {}
+        pending = []
+        for name, spec in specs.items():
+            if name in own:
+                resolved[name] = _checked(spec, own[name], source, node)
+            elif name in given.get(P.SHARED, {}):
+                resolved[name] = _checked(spec, given[P.SHARED][name], source, P.SHARED)
+            elif spec.default_from:
+                pending.append(spec)
+            else:
+                resolved[name] = _copy(spec.default)
+        for spec in pending:
+            if spec.default_from == spec.name:
+                base = shared.get(spec.name, shared_specs[spec.name].default)
+            else:
+                base = resolved[spec.default_from]
+            resolved[spec.name] = _checked(spec, base, source, node)
+        values[node] = resolved
+    return values
+
+
+def _copy(value):
+    return list(value) if isinstance(value, list) else value
+
+
+def _checked(spec, value, source, node):
+    try:
+        return spec.check(value)
+    except ConfigError as error:
+        raise ConfigError(f'{source}: {node}.{spec.name}: {error}') from None
+
+
+def scenario_from_values(values, given, source=''):
+    """
+    Build and cross-check the typed configuration from resolved values.
+
+    :param values: {node: {name: value}} as from :func:`resolve_values`
+    :param given: the values as written, kept for :func:`with_overrides`
+    :param source: what to name in error messages
+    :returns: a :class:`Scenario`
+    :raises ConfigError: when a rule that spans parameters is broken
+    """
+    periods = {values[node]['sample_period'] for node in P.NODES}
+    if len(periods) != 1:
+        raise ConfigError(f'{source}: sample_period: must be the same for every node, '
+                          f'got {sorted(periods)} (set it once under /**)')
+    controller = controller_config(values[P.CONTROLLER], source)
+    plant = plant_config(values[P.PLANT], source)
+    reference = reference_config(values[P.MASTER], source)
+    reflector = _build(ReflectorConfig, values[P.REFLECTOR])
+    warnings = tuple(stability_advisories(controller.c1, controller.delay_steps,
+                                          controller.sample_period))
+    return Scenario(controller, plant, reference, reflector, values, given, warnings, source)
+
+
+def _build(cls, node_values, **extra):
+    names = {f.name for f in cls.__dataclass_fields__.values()}
+    kwargs = {name: node_values[name] for name in names if name in node_values}
+    kwargs.update(extra)
+    return cls(**kwargs)
+
+
+def controller_config(node_values, source=''):
+    """
+    Build a :class:`ControllerConfig` and check the rules that span its parameters.
+
+    :param node_values: the controller's resolved parameters
+    :param source: what to name in error messages
+    :returns: the configuration
+    :raises ConfigError: a stability condition or the saturation order is broken
+    """
+    config = _build(ControllerConfig, node_values)
+    problems = stability_violations(config.c1, config.c2, config.c3, config.sample_period)
+    if problems:
+        raise ConfigError(f'{source}: controller: gains break the stability condition '
+                          f'{problems[0]}')
+    if not config.pressure_min < config.pressure_max:
+        raise ConfigError(f'{source}: controller.pressure_min: pressure_min < pressure_max '
+                          f'is required, got {config.pressure_min:g} >= '
+                          f'{config.pressure_max:g}')
+    return config
+
+
+def plant_config(node_values, source=''):
+    """
+    Build a :class:`PlantConfig` and check the rules that span its parameters.
+
+    :param node_values: the plant's resolved parameters
+    :param source: what to name in error messages
+    :returns: the configuration
+    :raises ConfigError: substep, delay or needle-layer rule broken
+    """
+    prefix = 'disturbance.'
+    disturbance_values = {name[len(prefix):]: value for name, value in node_values.items()
+                          if name.startswith(prefix)}
+    layers = {name: tuple(value) for name, value in disturbance_values.items()
+              if name.startswith('layer_')}
+    disturbance = _build(DisturbanceConfig, disturbance_values, **layers)
+    config = _build(PlantConfig, node_values, disturbance=disturbance)
+    ratio = config.sample_period / config.integration_step
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ConfigError(f'{source}: plant_simulator.integration_step: sample_period must be '
+                          f'a whole multiple of integration_step, got '
+                          f'{config.sample_period:g} / {config.integration_step:g} = {ratio:g}')
+    if config.delay_mode == 'random' and config.delay_min_steps > config.delay_steps:
+        raise ConfigError(f'{source}: plant_simulator.delay_min_steps: delay_min_steps <= '
+                          f'delay_steps is required in random mode, got '
+                          f'{config.delay_min_steps} > {config.delay_steps}')
+    lengths = {name: len(value) for name, value in layers.items()}
+    if len(set(lengths.values())) > 1:
+        listed = ', '.join(f'{name} has {count}' for name, count in sorted(lengths.items()))
+        raise ConfigError(f'{source}: plant_simulator.disturbance.layer_depths: every layer_* '
+                          f'list must have one entry per layer, but {listed}')
+    depths = disturbance.layer_depths
+    if any(b <= a for a, b in zip(depths, depths[1:])):
+        raise ConfigError(f'{source}: plant_simulator.disturbance.layer_depths: must be '
+                          f'strictly increasing, got {list(depths)}')
+    return config
+
+
+def reference_config(node_values, source=''):
+    """
+    Build a :class:`ReferenceConfig` and check the rules that span its parameters.
+
+    :param node_values: the master's resolved parameters
+    :param source: what to name in error messages
+    :returns: the configuration
+    :raises ConfigError: waypoint or duration rule broken
+    """
+    config = _build(ReferenceConfig, node_values,
+                    waypoint_times=tuple(node_values['waypoint_times']),
+                    waypoint_positions=tuple(node_values['waypoint_positions']))
+    times, positions = config.waypoint_times, config.waypoint_positions
+    if len(times) != len(positions):
+        raise ConfigError(f'{source}: master_reference.waypoint_positions: needs one position '
+                          f'per waypoint time, got {len(positions)} for {len(times)}')
+    if config.trajectory == 'waypoints' and not times:
+        raise ConfigError(f'{source}: master_reference.waypoint_times: trajectory "waypoints" '
+                          f'needs at least one waypoint')
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise ConfigError(f'{source}: master_reference.waypoint_times: must be strictly '
+                          f'increasing, got {list(times)}')
+    if config.samples < 1:
+        raise ConfigError(f'{source}: master_reference.duration: must cover at least one '
+                          f'sample, got {config.duration:g} s')
+    return config

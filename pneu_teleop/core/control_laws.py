@@ -1,0 +1,144 @@
+"""
+The paper's control laws, written once for floats and numpy arrays alike.
+
+Every function here is plain arithmetic (``+ - * /`` and indexing) on its arguments, so it
+computes the same thing, bit for bit, whether it is called with floats (one controller, as
+in the ROS node) or with numpy arrays holding one element per scenario (the batch engine).
+``gains`` is any object with the attributes of
+:class:`~pneu_teleop.core.config.ControllerConfig` (floats or arrays).
+
+General mass and piston area (DESIGN section 2): each law is the paper's acceleration demand
+times m, plus the force terms, divided by A. The terms are added in the paper's order, so
+with ``m = A = 1`` every result equals the printed form exactly (multiplying or dividing by
+1.0 is exact).
+"""
+
+MODES_WITH_ESTIMATE = ('adaptive', 'adaptive_predictive')
+PREDICTIVE_MODES = ('predictive', 'adaptive_predictive')
+
+
+def sliding_variable(gains, x1, x2, x1_ref, x2_ref):
+    """
+    Return S = c1 (x1D - x1) + (x2D - x2) (Eq. 5).
+
+    :param gains: controller gains
+    :param x1: position (m)
+    :param x2: rate (m/s)
+    :param x1_ref: x1D (m)
+    :param x2_ref: x2D (m/s)
+    :returns: S (m/s)
+    """
+    return gains.c1 * (x1_ref - x1) + (x2_ref - x2)
+
+
+def control_law(gains, x1, x2, x1_ref, x2_ref, x3_ref, force_term):
+    """
+    Return the sliding-variable law (Eq. 9, general m and A).
+
+    ``u = (F + b x2 + m x3D + m c1 (x2D - x2) + m c2 S) / A`` with ``F = d*`` (Eq. 9) or the
+    I&I estimate ``d_hat - c3 m x2`` (Eq. 16).
+
+    :param gains: controller gains
+    :param x1: position (m)
+    :param x2: rate (m/s)
+    :param x1_ref: x1D (m)
+    :param x2_ref: x2D (m/s)
+    :param x3_ref: x3D (m/s^2)
+    :param force_term: the disturbance compensation F (N)
+    :returns: the pressure u (Pa)
+    """
+    sliding = gains.c1 * (x1_ref - x1) + (x2_ref - x2)
+    mass = gains.mass
+    return (force_term + gains.damping * x2 + mass * x3_ref + mass * (gains.c1 * (x2_ref - x2))
+            + mass * (gains.c2 * sliding)) / gains.piston_area
+
+
+def disturbance_estimate(gains, d_hat, x2):
+    """
+    Return the I&I estimate d_hat + beta x2 with beta = -c3 m (Eqs. 11, 16).
+
+    :param gains: controller gains
+    :param d_hat: the state-independent part of the estimate (N)
+    :param x2: rate (m/s)
+    :returns: the estimate (N)
+    """
+    return d_hat - gains.c3 * gains.mass * x2
+
+
+def innovation(gains, pressure, d_hat, x2):
+    """
+    Return A y - d_hat + c3 m x2 - b x2, the I&I update's bracket (Eq. 16).
+
+    :param gains: controller gains
+    :param pressure: the input y believed to act (Pa)
+    :param d_hat: current d_hat (N)
+    :param x2: rate (m/s)
+    :returns: the bracket (N), m times the predicted acceleration
+    """
+    return gains.piston_area * pressure - d_hat + gains.c3 * gains.mass * x2 - gains.damping * x2
+
+
+def estimator_update(gains, pressure, d_hat, x2):
+    """
+    Return d_hat+ = d_hat + c3 (A y - d_hat + c3 m x2 - b x2) T (Eq. 16, second line).
+
+    :param gains: controller gains
+    :param pressure: the input y believed to act over the sample (Pa)
+    :param d_hat: current d_hat (N)
+    :param x2: rate (m/s)
+    :returns: the next d_hat (N)
+    """
+    return d_hat + gains.c3 * innovation(gains, pressure, d_hat, x2) * gains.sample_period
+
+
+def command(gains, mode, steps, x1, x2, d_hat, refs, issued, saturate):
+    """
+    Compute u_k for one of the four controllers.
+
+    - ``baseline`` (Eq. 9) and ``adaptive`` (Eq. 16) use the reference at t_k;
+    - ``predictive`` (Eq. 25) and ``adaptive_predictive`` (Eq. 36) run the N-step recursion
+      from x(t_k) (and d_hat) with the Euler model (Eq. 2) and return y_{N+1}, evaluated at
+      the predicted state with the reference at t_k + N T. The inputs y_1..y_N are the
+      control law re-evaluated at each predicted step (``issued is None``, as printed), or
+      the commands still in flight, u_{k-N} .. u_{k-1} (``issued``).
+
+    :param gains: controller gains
+    :param mode: ``baseline``, ``adaptive``, ``predictive`` or ``adaptive_predictive``
+    :param steps: the nominal delay N (predictive modes)
+    :param x1: position x1(t_k) (m)
+    :param x2: rate x2(t_k) (m/s)
+    :param d_hat: the I&I state (N)
+    :param refs: (x1D, x2D, x3D) sequences; element i is the reference at t_k + i T, and the
+        last element is held beyond the end
+    :param issued: ``None``, or the sequence u_{k-N} .. u_{k-1}
+    :param saturate: the pressure saturation, a function of one argument
+    :returns: u_k (Pa), saturated
+    """
+    x1_refs, x2_refs, x3_refs = refs
+    last = len(x1_refs) - 1
+    adaptive = mode in MODES_WITH_ESTIMATE
+    if mode in PREDICTIVE_MODES:
+        period = gains.sample_period
+        mass = gains.mass
+        for i in range(steps):
+            if issued is None:
+                j = i if i < last else last
+                force = disturbance_estimate(gains, d_hat, x2) if adaptive \
+                    else gains.known_disturbance
+                pressure = saturate(control_law(gains, x1, x2, x1_refs[j], x2_refs[j],
+                                                x3_refs[j], force))
+            else:
+                pressure = issued[i]
+            if adaptive:
+                bracket = innovation(gains, pressure, d_hat, x2)
+                x1, x2, d_hat = (x1 + x2 * period, x2 + bracket * period / mass,
+                                 d_hat + gains.c3 * bracket * period)
+            else:
+                accel = gains.piston_area * pressure - gains.known_disturbance \
+                    - gains.damping * x2
+                x1, x2 = x1 + x2 * period, x2 + accel * period / mass
+        j = steps if steps < last else last
+    else:
+        j = 0
+    force = disturbance_estimate(gains, d_hat, x2) if adaptive else gains.known_disturbance
+    return saturate(control_law(gains, x1, x2, x1_refs[j], x2_refs[j], x3_refs[j], force))

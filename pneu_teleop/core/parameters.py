@@ -1,0 +1,322 @@
+"""
+The one table of parameters.
+
+Every parameter of every node is declared here once: name, type, default, unit, range,
+whether it is read-only, and what it means. The same table drives
+
+- the scenario-file loader and its validation (:mod:`pneu_teleop.core.config`),
+- the ROS parameter declarations (descriptors with ranges) of the nodes,
+- the parameter reference in the README (``pneu-teleop params --markdown``).
+
+Ranges are inclusive unless ``low_open`` / ``high_open`` say otherwise; ROS descriptors
+can only express closed ranges, so open bounds are enforced by the validator and stated in
+the description.
+"""
+
+from dataclasses import dataclass
+import math
+
+from pneu_teleop.core.errors import ConfigError
+
+DOUBLE = 'double'
+INTEGER = 'integer'
+BOOL = 'bool'
+STRING = 'string'
+DOUBLE_ARRAY = 'double[]'
+
+INF = math.inf
+
+# Node names (also the sections of a scenario file).
+SHARED = '/**'
+CONTROLLER = 'controller'
+PLANT = 'plant_simulator'
+MASTER = 'master_reference'
+REFLECTOR = 'force_reflector'
+NODES = (MASTER, PLANT, CONTROLLER, REFLECTOR)
+
+CONTROLLER_MODES = ('baseline', 'adaptive', 'predictive', 'adaptive_predictive')
+PREDICTOR_INPUTS = ('control_law', 'issued')
+TRAJECTORIES = ('step', 'ramp', 'sine', 'hold', 'waypoints')
+DELAY_MODES = ('fixed', 'random')
+REFLECTOR_SOURCES = ('sensor', 'estimate')
+
+MAX_DELAY_STEPS = 1000
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """
+    One parameter: its contract and its rules.
+
+    :param name: dotted ROS parameter name (``disturbance.offset``)
+    :param kind: one of ``double``, ``integer``, ``bool``, ``string``, ``double[]``
+    :param default: the default value; ``None`` with ``default_from`` set means
+        "the value of that other parameter of the same node"
+    :param unit: SI unit, or ``''`` for dimensionless values
+    :param description: what the value means, for descriptors and the README
+    :param low: lower bound (inclusive unless ``low_open``)
+    :param high: upper bound (inclusive unless ``high_open``)
+    :param choices: the allowed strings, for ``string`` parameters
+    :param read_only: cannot be changed once the node runs
+    :param default_from: name of the parameter whose value is the default
+    """
+
+    name: str
+    kind: str
+    default: object
+    unit: str
+    description: str
+    low: float = -INF
+    high: float = INF
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple = ()
+    read_only: bool = False
+    default_from: str = ''
+
+    def range_text(self):
+        """
+        Describe the allowed values in words, as the README and error messages show them.
+
+        :returns: e.g. ``'> 0'``, ``'[1, 1000]'``, ``'one of: step, ramp'`` or ``''``
+        """
+        if self.choices:
+            return 'one of: ' + ', '.join(self.choices)
+        lo_finite = math.isfinite(self.low)
+        hi_finite = math.isfinite(self.high)
+        if lo_finite and hi_finite:
+            left = '(' if self.low_open else '['
+            right = ')' if self.high_open else ']'
+            return f'{left}{_fmt(self.low)}, {_fmt(self.high)}{right}'
+        if lo_finite:
+            return ('> ' if self.low_open else '>= ') + _fmt(self.low)
+        if hi_finite:
+            return ('< ' if self.high_open else '<= ') + _fmt(self.high)
+        return ''
+
+    def check(self, value):
+        """
+        Check a value against this parameter's type and range.
+
+        Integers are not accepted for doubles (ROS 2 parameters are strictly typed, so
+        ``c1: 25`` fails under ``ros2 run`` as well); write ``25.0``.
+
+        :param value: the value as parsed from YAML or given at run time
+        :returns: the value, normalised (tuples become lists of floats)
+        :raises ConfigError: with the rule the value breaks (no parameter name)
+        """
+        checked = _check_type(self, value)
+        if self.kind in (DOUBLE, INTEGER):
+            _check_range(self, checked)
+        elif self.kind == DOUBLE_ARRAY:
+            for item in checked:
+                _check_range(self, item)
+        elif self.kind == STRING and self.choices and checked not in self.choices:
+            raise ConfigError(f'{checked!r} is not {self.range_text()}')
+        return checked
+
+
+def _fmt(number):
+    return f'{number:g}'
+
+
+def _check_type(spec, value):
+    if spec.kind == DOUBLE:
+        if isinstance(value, bool) or not isinstance(value, float):
+            raise ConfigError(f'expects a double (a number with a decimal point), got {value!r}')
+        return value
+    if spec.kind == INTEGER:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f'expects an integer, got {value!r}')
+        return value
+    if spec.kind == BOOL:
+        if not isinstance(value, bool):
+            raise ConfigError(f'expects true or false, got {value!r}')
+        return value
+    if spec.kind == STRING:
+        if not isinstance(value, str):
+            raise ConfigError(f'expects a string, got {value!r}')
+        return value
+    if not isinstance(value, (list, tuple)) or any(
+            isinstance(item, bool) or not isinstance(item, float) for item in value):
+        raise ConfigError(f'expects a list of doubles (e.g. [0.01, 0.02]), got {value!r}')
+    return [float(item) for item in value]
+
+
+def _check_range(spec, number):
+    if not math.isfinite(number) and not (
+            (number == INF and spec.high == INF) or (number == -INF and spec.low == -INF)):
+        raise ConfigError(f'must be finite, got {number!r}')
+    if math.isnan(number):
+        raise ConfigError('must be finite, got nan')
+    too_low = number <= spec.low if spec.low_open else number < spec.low
+    too_high = number >= spec.high if spec.high_open else number > spec.high
+    if too_low or too_high:
+        raise ConfigError(f'{number!r} is outside {spec.range_text()}')
+
+
+def _p(name, kind, default, unit, description, **rules):
+    return ParamSpec(name, kind, default, unit, description, **rules)
+
+
+_POSITIVE = {'low': 0.0, 'low_open': True}
+_NON_NEGATIVE = {'low': 0.0}
+
+SHARED_PARAMS = (
+    _p('sample_period', DOUBLE, 0.001, 's',
+       'Control sample period T of every loop', low=1e-5, high=0.1, read_only=True),
+    _p('delay_steps', INTEGER, 20, 'samples',
+       "Input delay N in samples (shared nominal value; the plant's is the true delay)",
+       low=0, high=MAX_DELAY_STEPS),
+)
+
+CONTROLLER_PARAMS = (
+    _p('mode', STRING, 'adaptive_predictive', '',
+       'Control law: baseline (Eq. 9), adaptive (Eq. 16), predictive (Eq. 25) or '
+       'adaptive_predictive (Eq. 36)', choices=CONTROLLER_MODES),
+    _p('delay_steps', INTEGER, None, 'samples',
+       'Nominal input delay N used by the predictor (defaults to the shared delay_steps)',
+       low=0, high=MAX_DELAY_STEPS, default_from='delay_steps'),
+    _p('c1', DOUBLE, 25.0, '1/s', 'Sliding-variable bandwidth c1 (Eq. 5)', **_POSITIVE),
+    _p('c2', DOUBLE, 40.0, '1/s', 'Sliding-variable convergence gain c2 (Eq. 9); c2 T < 1',
+       **_POSITIVE),
+    _p('c3', DOUBLE, 30.0, '1/s', 'I&I adaptation gain c3 (Eq. 16); c3 T < 1, (c2 + c3) T < 1',
+       **_POSITIVE),
+    _p('damping', DOUBLE, 10.0, 'N s/m', 'Model viscous damping b', **_NON_NEGATIVE),
+    _p('mass', DOUBLE, 1.0, 'kg', 'Model moving mass m', **_POSITIVE),
+    _p('piston_area', DOUBLE, 1.0, 'm^2', 'Model piston area A', **_POSITIVE),
+    _p('known_disturbance', DOUBLE, 0.0, 'N',
+       'Known disturbance d* used by baseline and predictive'),
+    _p('predictor_inputs', STRING, 'control_law', '',
+       'Inputs y_1..y_N of the predictor: re-evaluated control law (as printed in Eqs. 25, '
+       '36) or the issued commands still in flight', choices=PREDICTOR_INPUTS),
+    _p('pressure_min', DOUBLE, -INF, 'Pa', 'Lower saturation of the pressure command'),
+    _p('pressure_max', DOUBLE, INF, 'Pa', 'Upper saturation of the pressure command'),
+    _p('mode_switch_blend', DOUBLE, 0.05, 's',
+       'Time constant over which the command difference at a mode or gain change decays '
+       '(bumpless transfer); 0 switches hard', low=0.0, high=10.0),
+)
+
+PLANT_PARAMS = (
+    _p('mass', DOUBLE, 1.0, 'kg', 'Moving mass m (Eq. 1)', **_POSITIVE),
+    _p('damping', DOUBLE, 10.0, 'N s/m', 'Viscous damping b (Eq. 1)', **_NON_NEGATIVE),
+    _p('piston_area', DOUBLE, 1.0, 'm^2', 'Piston area A (Eq. 1)', **_POSITIVE),
+    _p('delay_steps', INTEGER, None, 'samples',
+       'True input delay (the maximum when random; defaults to the shared delay_steps)',
+       low=0, high=MAX_DELAY_STEPS, read_only=True, default_from='delay_steps'),
+    _p('delay_mode', STRING, 'fixed', '',
+       'fixed: always delay_steps; random: a fresh uniform integer in '
+       '[delay_min_steps, delay_steps] every sample', choices=DELAY_MODES, read_only=True),
+    _p('delay_min_steps', INTEGER, 1, 'samples', 'Smallest random delay',
+       low=0, high=MAX_DELAY_STEPS, read_only=True),
+    _p('seed', INTEGER, 0, '', 'Seed of the random delay sequence', low=0, high=2**63 - 1,
+       read_only=True),
+    _p('integration_step', DOUBLE, 1e-5, 's',
+       'Explicit Euler substep; sample_period must be a whole multiple of it',
+       low=1e-7, high=0.1, read_only=True),
+    _p('disturbance.offset', DOUBLE, 0.0, 'N', 'Constant disturbance force (includes p0 a)'),
+    _p('disturbance.stiffness', DOUBLE, 0.0, 'N/m', 'Disturbance force per metre of depth'),
+    _p('disturbance.damping', DOUBLE, 0.0, 'N s/m', 'Disturbance force per m/s of rate'),
+    _p('disturbance.square_amplitude', DOUBLE, 0.0, 'N',
+       'Amplitude of the square-wave term a sign(sin(2 pi f t))'),
+    _p('disturbance.square_frequency', DOUBLE, 0.5, 'Hz', 'Frequency f of the square wave',
+       **_NON_NEGATIVE),
+    _p('disturbance.layer_depths', DOUBLE_ARRAY, [], 'm',
+       "Needle model: depth of each tissue layer's surface, strictly increasing; "
+       'empty = no tissue layers'),
+    _p('disturbance.layer_stiffness', DOUBLE_ARRAY, [], 'N/m',
+       'Needle model: elastic stiffness of each layer before puncture', **_POSITIVE),
+    _p('disturbance.layer_puncture_force', DOUBLE_ARRAY, [], 'N',
+       "Needle model: force at which each layer's surface ruptures", **_POSITIVE),
+    _p('disturbance.layer_cutting_force', DOUBLE_ARRAY, [], 'N',
+       'Needle model: cutting force at the tip while advancing into fresh tissue',
+       **_NON_NEGATIVE),
+    _p('disturbance.layer_friction', DOUBLE_ARRAY, [], 'N/m',
+       'Needle model: Coulomb shaft friction per metre of needle inside each layer',
+       **_NON_NEGATIVE),
+    _p('disturbance.layer_viscous_friction', DOUBLE_ARRAY, [], 'N s/m^2',
+       'Needle model: viscous shaft friction per metre inside each layer, per m/s',
+       **_NON_NEGATIVE),
+    _p('disturbance.friction_velocity', DOUBLE, 1e-3, 'm/s',
+       'Needle model: rate below which Coulomb friction scales linearly (stiction band)',
+       **_POSITIVE),
+    _p('lockstep', BOOL, False, '',
+       'Advance one sample only when the command for it has arrived (owns /clock)',
+       read_only=True),
+)
+
+MASTER_PARAMS = (
+    _p('trajectory', STRING, 'ramp', '', 'Scripted reference', choices=TRAJECTORIES),
+    _p('start_time', DOUBLE, 0.5, 's', 'Time t0 at which the reference starts',
+       **_NON_NEGATIVE),
+    _p('amplitude', DOUBLE, 0.01, 'm', 'Step height, sine amplitude, hold position'),
+    _p('velocity', DOUBLE, 0.01, 'm/s', 'Ramp rate'),
+    _p('frequency', DOUBLE, 0.5, 'Hz', 'Sine frequency', **_POSITIVE),
+    _p('waypoint_times', DOUBLE_ARRAY, [], 's',
+       'Waypoints: times after start_time, strictly increasing (the path starts at 0 m '
+       'at start_time)', **_POSITIVE),
+    _p('waypoint_positions', DOUBLE_ARRAY, [], 'm', 'Waypoints: positions'),
+    _p('duration', DOUBLE, 3.0, 's', 'Length of the run', **_POSITIVE),
+    _p('preview_steps', INTEGER, None, 'samples',
+       'Reference points published ahead (defaults to delay_steps)',
+       low=0, high=MAX_DELAY_STEPS, default_from='delay_steps'),
+    _p('feedforward', BOOL, True, '', 'Publish x2D and x3D (false: zeros)'),
+)
+
+REFLECTOR_PARAMS = (
+    _p('source', STRING, 'sensor', '',
+       "Force to reflect: the force sensor, or the controller's disturbance estimate "
+       '(sensorless)', choices=REFLECTOR_SOURCES),
+    _p('force_scale', DOUBLE, 1.0, '', 'Force scaling from slave to master'),
+    _p('cutoff_frequency', DOUBLE, 20.0, 'Hz', 'First-order low-pass cut-off', **_POSITIVE),
+    _p('force_limit', DOUBLE, 5.0, 'N', 'Saturation of the reflected force', **_POSITIVE),
+    _p('rate_limit', DOUBLE, 500.0, 'N/s', 'Slew-rate limit of the reflected force',
+       **_POSITIVE),
+    _p('timeout', DOUBLE, 0.05, 's', 'Input age after which the feedback fades to zero',
+       **_POSITIVE),
+)
+
+TABLE = {
+    SHARED: SHARED_PARAMS,
+    CONTROLLER: CONTROLLER_PARAMS,
+    PLANT: PLANT_PARAMS,
+    MASTER: MASTER_PARAMS,
+    REFLECTOR: REFLECTOR_PARAMS,
+}
+
+
+def node_specs(node):
+    """
+    Return the parameters a node declares: its own, then the shared ones it does not redefine.
+
+    :param node: a node name from :data:`NODES`
+    :returns: a dict from parameter name to :class:`ParamSpec`
+    """
+    specs = {spec.name: spec for spec in TABLE[node]}
+    for spec in SHARED_PARAMS:
+        specs.setdefault(spec.name, spec)
+    return specs
+
+
+def markdown_reference():
+    """
+    Render the parameter table as Markdown, for the README.
+
+    :returns: the Markdown text
+    """
+    lines = []
+    titles = {SHARED: 'shared (`/**`)'}
+    for node, specs in TABLE.items():
+        lines.append(f'#### {titles.get(node, "`" + node + "`")}')
+        lines.append('')
+        lines.append('| name | type | default | unit | range | read-only | description |')
+        lines.append('|---|---|---|---|---|---|---|')
+        for spec in specs:
+            default = f'= `{spec.default_from}`' if spec.default_from else f'`{spec.default!r}`'
+            default = default.replace("'", '')
+            lines.append(
+                f'| `{spec.name}` | {spec.kind} | {default} | {spec.unit} | '
+                f'{spec.range_text()} | {"yes" if spec.read_only else ""} | '
+                f'{spec.description} |')
+        lines.append('')
+    return '\n'.join(lines)

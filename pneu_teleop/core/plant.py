@@ -1,0 +1,228 @@
+"""
+The delayed-pressure pneumatic actuator (Eq. 1, DESIGN section 5.4).
+
+``m x'' = A u(t - tau) - d - b x'``, integrated with explicit Euler substeps of
+``integration_step`` (10 us by default: 100 substeps per 1 ms sample), the disturbance
+evaluated at every substep. Over sample k the plant applies ``u_{k - D_k}`` (0 when that
+index is negative), held constant over the sample, where ``D_k`` is ``delay_steps`` or, with
+``delay_mode: random``, a fresh uniform integer in ``[delay_min_steps, delay_steps]``.
+"""
+
+import numpy as np
+
+from pneu_teleop.core.disturbance import Disturbance, DisturbanceArray
+
+
+class DelaySchedule:
+    """
+    The per-sample delays D_k of one plant.
+
+    Random delays are drawn in fixed blocks from ``numpy.random.default_rng(seed)``, so the
+    sequence is the same whether it is read one sample at a time (the ROS plant) or all at
+    once (the offline simulator).
+
+    :param config: a :class:`~pneu_teleop.core.config.PlantConfig`
+    """
+
+    BLOCK = 4096
+
+    def __init__(self, config):
+        self.fixed = config.delay_mode == 'fixed'
+        self.steps = config.delay_steps
+        self.low = config.delay_min_steps
+        self.seed = config.seed
+        self.reset()
+
+    def reset(self):
+        """Restart the sequence from sample 0."""
+        self._rng = np.random.default_rng(self.seed)
+        self._blocks = []
+
+    @property
+    def max_delay(self):
+        """Return the largest delay the schedule can produce."""
+        return self.steps
+
+    def delay(self, k):
+        """
+        Return D_k.
+
+        :param k: sample index (>= 0)
+        :returns: the delay in samples
+        """
+        if self.fixed:
+            return self.steps
+        block, offset = divmod(k, self.BLOCK)
+        while len(self._blocks) <= block:
+            self._blocks.append(self._rng.integers(self.low, self.steps + 1, size=self.BLOCK))
+        return int(self._blocks[block][offset])
+
+    def sequence(self, samples):
+        """
+        Return D_0 .. D_{samples - 1}.
+
+        :param samples: how many
+        :returns: an int64 array
+        """
+        if self.fixed:
+            return np.full(samples, self.steps, dtype=np.int64)
+        if samples:
+            self.delay(samples - 1)
+        return np.concatenate(self._blocks)[:samples].astype(np.int64) if samples else \
+            np.zeros(0, dtype=np.int64)
+
+
+class DelayLine:
+    """
+    The commands issued so far, addressed by the sample they were computed for.
+
+    Commands issued before sample 0 are 0 (DESIGN section 5). Only the last ``capacity``
+    samples are kept.
+
+    :param capacity: how many samples back a command can be read
+    """
+
+    def __init__(self, capacity):
+        self.capacity = capacity + 1
+        self.reset()
+
+    def reset(self):
+        """Forget every command."""
+        self._values = [0.0] * self.capacity
+        self._samples = [-1] * self.capacity
+
+    def put(self, k, command):
+        """
+        Store the command computed for sample k.
+
+        :param k: sample index
+        :param command: u_k (Pa)
+        """
+        slot = k % self.capacity
+        self._values[slot] = command
+        self._samples[slot] = k
+
+    def get(self, j):
+        """
+        Return u_j.
+
+        :param j: sample index
+        :returns: u_j; 0.0 for j < 0; ``None`` when u_j was never stored or is too old
+        """
+        if j < 0:
+            return 0.0
+        slot = j % self.capacity
+        if self._samples[slot] != j:
+            return None
+        return self._values[slot]
+
+
+class Plant:
+    """
+    One actuator: state, disturbance and delays.
+
+    :param config: a :class:`~pneu_teleop.core.config.PlantConfig`
+    """
+
+    def __init__(self, config):
+        self.config = config
+        self.disturbance = Disturbance(config.disturbance)
+        self.delays = DelaySchedule(config)
+        self.substeps = config.substeps
+        self.step = config.integration_step
+        self.gain = config.integration_step / config.mass
+        self.reset()
+
+    def reset(self):
+        """Return to x1 = x2 = 0 with intact tissue and the delay sequence restarted."""
+        self.x1 = 0.0
+        self.x2 = 0.0
+        self.disturbance.reset()
+        self.delays.reset()
+
+    def force(self, k):
+        """
+        Return the interaction force at the current state and sample time t_k.
+
+        :param k: sample index
+        :returns: d (N), what the force sensor measures
+        """
+        return self.disturbance.force(self.x1, self.x2, k * self.config.sample_period)
+
+    def integrate(self, k, applied):
+        """
+        Advance from t_k to t_{k+1} with the applied pressure held constant.
+
+        :param k: sample index of the start of the interval
+        :param applied: the pressure acting over the sample (Pa, gauge)
+        """
+        config = self.config
+        h = self.step
+        gain = self.gain
+        damping = config.damping
+        thrust = config.piston_area * applied
+        x1, x2 = self.x1, self.x2
+        dist = self.disturbance
+        if dist.linear_only:
+            offset, stiffness, force_damping = dist.offset, dist.stiffness, dist.damping
+            for _ in range(self.substeps):
+                d = offset + stiffness * x1 + force_damping * x2
+                x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
+        else:
+            start = k * config.sample_period
+            for j in range(self.substeps):
+                d = dist.force(x1, x2, start + j * h)
+                x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
+                dist.advance(x1)
+        self.x1, self.x2 = x1, x2
+
+
+class PlantArray:
+    """
+    Many actuators at once: the element-wise twin of :class:`Plant`.
+
+    :param configs: one :class:`~pneu_teleop.core.config.PlantConfig` per scenario, with
+        one sample period and integration step, one layer count, and the square wave in all
+        or in none
+    """
+
+    def __init__(self, configs):
+        self.disturbance = DisturbanceArray([c.disturbance for c in configs])
+        self.substeps = configs[0].substeps
+        self.sample_period = configs[0].sample_period
+        self.step = configs[0].integration_step
+        self.gain = np.array([c.integration_step / c.mass for c in configs])
+        self.damping = np.array([c.damping for c in configs])
+        self.piston_area = np.array([c.piston_area for c in configs])
+        self.x1 = np.zeros(len(configs))
+        self.x2 = np.zeros(len(configs))
+
+    def force(self, k):
+        """
+        Return every scenario's interaction force at sample time t_k.
+
+        :param k: sample index
+        :returns: d (N) per scenario
+        """
+        return self.disturbance.force(self.x1, self.x2, k * self.sample_period)
+
+    def integrate(self, k, applied):
+        """
+        Advance every scenario from t_k to t_{k+1}.
+
+        :param k: sample index
+        :param applied: the pressure acting over the sample, per scenario (Pa)
+        """
+        h = self.step
+        gain = self.gain
+        damping = self.damping
+        thrust = self.piston_area * applied
+        x1, x2 = self.x1, self.x2
+        dist = self.disturbance
+        start = k * self.sample_period
+        for j in range(self.substeps):
+            d = dist.force(x1, x2, start + j * h)
+            x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
+            if dist.layer_count:
+                dist.advance(x1)
+        self.x1, self.x2 = x1, x2

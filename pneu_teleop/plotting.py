@@ -1,0 +1,105 @@
+"""
+Figures of runs (matplotlib, rendered off-screen to PNG).
+
+Colours follow the paper's figures: reference dashed red, the main controller solid blue,
+variants dotted black and dash-dot magenta, the failing comparison green.
+"""
+
+import numpy as np
+
+REFERENCE_STYLE = {'color': 'tab:red', 'linestyle': '--', 'linewidth': 1.2}
+STYLES = (
+    {'color': 'tab:blue', 'linestyle': '-', 'linewidth': 1.4},
+    {'color': 'black', 'linestyle': ':', 'linewidth': 1.4},
+    {'color': 'm', 'linestyle': '-.', 'linewidth': 1.2},
+    {'color': 'tab:green', 'linestyle': '-', 'linewidth': 1.2},
+    {'color': 'tab:orange', 'linestyle': '--', 'linewidth': 1.2},
+)
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _truncated(values, limit):
+    """Cut a diverging signal where it first leaves +-limit, so stable curves stay readable."""
+    values = np.array(values, dtype=float)
+    outside = ~(np.abs(values) <= limit)
+    if outside.any():
+        values[np.argmax(outside):] = np.nan
+    return values
+
+
+def plot_run(trajectories, path, title=''):
+    """
+    Plot one run: position and reference, tracking error, pressure, force and estimate.
+
+    :param trajectories: a :class:`~pneu_teleop.core.simulation.Trajectories`
+    :param path: the PNG to write
+    :param title: the figure title
+    """
+    plt = _pyplot()
+    t = trajectories.time
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    axes[0].plot(t, trajectories.x1_ref * 1e3, label='reference x1D', **REFERENCE_STYLE)
+    axes[0].plot(t, trajectories.x1 * 1e3, label='position x1', **STYLES[0])
+    axes[0].set_ylabel('position (mm)')
+    axes[1].plot(t, (trajectories.x1_ref - trajectories.x1) * 1e3, **STYLES[0])
+    axes[1].set_ylabel('error x1D - x1 (mm)')
+    axes[2].plot(t, trajectories.command, label='issued u_k', **STYLES[0])
+    axes[2].plot(t, trajectories.applied, label='applied', **STYLES[2])
+    axes[2].set_ylabel('pressure (Pa)')
+    axes[3].plot(t, trajectories.disturbance, label='disturbance d', **REFERENCE_STYLE)
+    axes[3].plot(t, trajectories.estimate, label='estimate', **STYLES[0])
+    axes[3].set_ylabel('force (N)')
+    axes[3].set_xlabel('time (s)')
+    for axis in axes:
+        axis.grid(True, alpha=0.3)
+        if axis.get_legend_handles_labels()[0]:
+            axis.legend(loc='best', fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_comparison(panels, path, title=''):
+    """
+    Plot several runs side by side, as the paper's figures do.
+
+    :param panels: a list of panels; each a dict with ``title``, ``signal`` (``x1`` or
+        ``estimate``), ``reference`` (``x1_ref``, ``disturbance`` or ``None``: which
+        signal of the first run to draw dashed red) and ``runs``, a list of
+        (label, trajectories)
+    :param path: the PNG to write
+    :param title: the figure title
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 3.4 * len(panels)), squeeze=False)
+    for axis, panel in zip(axes[:, 0], panels):
+        runs = panel['runs']
+        scale = 1e3 if panel['signal'] == 'x1' else 1.0
+        first = runs[0][1]
+        limit = 1.0
+        if panel.get('reference'):
+            ref = getattr(first, panel['reference']) * scale
+            limit = 3.0 * max(float(np.max(np.abs(ref))), 1e-9)
+            label = 'reference' if panel['reference'] == 'x1_ref' else 'true disturbance d'
+            axis.plot(first.time, ref, label=label, **REFERENCE_STYLE)
+        for (label, run), style in zip(runs, STYLES):
+            axis.plot(run.time, _truncated(getattr(run, panel['signal']) * scale, limit),
+                      label=label, **style)
+        axis.set_title(panel['title'], fontsize=10)
+        axis.set_ylabel('position (mm)' if panel['signal'] == 'x1' else 'force (N)')
+        axis.set_xlabel('time (s)')
+        axis.grid(True, alpha=0.3)
+        axis.legend(loc='best', fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,34 @@
+"""Build the pneu_teleop ament_python package."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'pneu_teleop'
+
+# One console script per executable; `ros2 run pneu_teleop <name>` finds them in
+# lib/pneu_teleop (setup.cfg).
+EXECUTABLES = {
+    'pneu-teleop': 'pneu_teleop.cli:main',
+}
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/config/paper', glob('config/paper/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='pneu_teleop maintainers',
+    maintainer_email='pneu-teleop@example.com',
+    description='Adaptive-predictive teleoperation of a pneumatic needle-insertion stage',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+    },
+)
