@@ -10,6 +10,11 @@ PACKAGE = 'pneu_teleop'
 # lib/pneu_teleop (setup.cfg).
 EXECUTABLES = {
     'pneu-teleop': 'pneu_teleop.cli:main',
+    'master_reference': 'pneu_teleop.nodes.master_reference:main',
+    'plant_simulator': 'pneu_teleop.nodes.plant_simulator:main',
+    'controller': 'pneu_teleop.nodes.controller:main',
+    'force_reflector': 'pneu_teleop.nodes.force_reflector:main',
+    'graph': 'pneu_teleop.nodes.graph:main',
 }
 
 setup(

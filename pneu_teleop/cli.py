@@ -205,6 +205,57 @@ def cmd_paper(args, out):
     return 0
 
 
+def cmd_run(args, out):
+    """
+    Start the ROS 2 graph of a scenario, run it, stop it, print metrics and loop timing.
+
+    :param args: parsed arguments
+    :param out: where to print
+    :returns: the exit code
+    """
+    from pneu_teleop.graph_run import GraphError, run_graph
+    scenario = load_scenario(args.file, args.set)
+    layout = 'composed' if args.composed else 'process per node'
+    time_base = 'lockstep' if args.lockstep else 'real time'
+    if not args.json:
+        out.write(f'{args.file}: {scenario.controller.mode}, {scenario.reference.trajectory}, '
+                  f'{time_base}, {layout}\n')
+        out.flush()
+    try:
+        run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
+                        duration=args.duration, log_dir=args.logs)
+    except GraphError as error:
+        raise CommandError(str(error)) from None
+    timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
+              for node, figures in sorted(run.timing.items())}
+    if args.json:
+        json.dump({'scenario': str(args.file), 'overrides': list(args.set),
+                   'lockstep': args.lockstep, 'composed': args.composed,
+                   'metrics': metrics_json(run.metrics), 'timing': timing,
+                   'samples': int(run.x1.size), 'missing_samples': run.missing,
+                   'exit_codes': run.exit_codes}, out, indent=2)
+        out.write('\n')
+        return 0
+    _print_metrics(run.metrics, out)
+    if run.missing:
+        out.write(f'  missing samples          {run.missing}\n')
+    out.write('loop timing (from /diagnostics):\n')
+    out.write(f'  {"node":18s} ' + ' '.join(f'{key:>16s}' for key in TIMING_KEYS) + '\n')
+    for node, figures in timing.items():
+        cells = ' '.join(f'{format_metric(_as_float(figures.get(key)), 3):>16s}'
+                         for key in TIMING_KEYS)
+        out.write(f'  {node:18s} {cells}\n')
+    return 0
+
+
+TIMING_KEYS = ('rate_hz', 'period_error_p99_ms', 'overruns', 'ticks_skipped',
+               'latency_p50_ms', 'latency_p99_ms')
+
+
+def _as_float(value):
+    return float(value) if isinstance(value, (int, float)) else None
+
+
 def cmd_params(args, out):
     """
     Print the parameter reference.
@@ -256,6 +307,20 @@ def build_parser():
     paper_parser.add_argument('--workers', type=int, default=0,
                               help='processes (default: one per CPU)')
     paper_parser.set_defaults(handler=cmd_paper)
+
+    run_parser = verbs.add_parser('run', help='run the ROS 2 graph of a scenario')
+    run_parser.add_argument('file', help='scenario: a ROS 2 parameter file')
+    run_parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=V',
+                            help='override a parameter (repeatable)')
+    run_parser.add_argument('--lockstep', action='store_true',
+                            help='deterministic sim-time run, as fast as the graph goes')
+    run_parser.add_argument('--composed', action='store_true',
+                            help='all nodes in one process (default: one process per node)')
+    run_parser.add_argument('--duration', type=float, metavar='S',
+                            help='seconds to run (default: the scenario\'s duration)')
+    run_parser.add_argument('--logs', metavar='DIR', help='keep the nodes\' logs here')
+    run_parser.add_argument('--json', action='store_true', help='print JSON')
+    run_parser.set_defaults(handler=cmd_run)
 
     params_parser = verbs.add_parser('params', help='print the parameter reference (Markdown)')
     params_parser.set_defaults(handler=cmd_params)

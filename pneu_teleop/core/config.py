@@ -468,6 +468,10 @@ def reference_config(node_values, source=''):
     if any(b <= a for a, b in zip(times, times[1:])):
         raise ConfigError(f'{source}: master_reference.waypoint_times: must be strictly '
                           f'increasing, got {list(times)}')
+    if not node_values['workspace_min'] < node_values['workspace_max']:
+        raise ConfigError(f'{source}: master_reference.workspace_min: workspace_min < '
+                          f'workspace_max is required, got {node_values["workspace_min"]:g} '
+                          f'>= {node_values["workspace_max"]:g}')
     if config.samples < 1:
         raise ConfigError(f'{source}: master_reference.duration: must cover at least one '
                           f'sample, got {config.duration:g} s')

@@ -36,9 +36,11 @@ NODES = (MASTER, PLANT, CONTROLLER, REFLECTOR)
 
 CONTROLLER_MODES = ('baseline', 'adaptive', 'predictive', 'adaptive_predictive')
 PREDICTOR_INPUTS = ('control_law', 'issued')
-TRAJECTORIES = ('step', 'ramp', 'sine', 'hold', 'waypoints')
+TRAJECTORIES = ('step', 'ramp', 'sine', 'hold', 'waypoints', 'device')
 DELAY_MODES = ('fixed', 'random')
 REFLECTOR_SOURCES = ('sensor', 'estimate')
+SAFE_MODES = ('vent', 'hold')
+EXECUTORS = ('events', 'single_threaded', 'multi_threaded')
 
 MAX_DELAY_STEPS = 1000
 
@@ -59,6 +61,7 @@ class ParamSpec:
     :param choices: the allowed strings, for ``string`` parameters
     :param read_only: cannot be changed once the node runs
     :param default_from: name of the parameter whose value is the default
+    :param allow_infinite: +-inf is a valid value (an unbounded limit); nan never is
     """
 
     name: str
@@ -73,6 +76,7 @@ class ParamSpec:
     choices: tuple = ()
     read_only: bool = False
     default_from: str = ''
+    allow_infinite: bool = False
 
     def range_text(self):
         """
@@ -144,11 +148,8 @@ def _check_type(spec, value):
 
 
 def _check_range(spec, number):
-    if not math.isfinite(number) and not (
-            (number == INF and spec.high == INF) or (number == -INF and spec.low == -INF)):
+    if math.isnan(number) or (math.isinf(number) and not spec.allow_infinite):
         raise ConfigError(f'must be finite, got {number!r}')
-    if math.isnan(number):
-        raise ConfigError('must be finite, got nan')
     too_low = number <= spec.low if spec.low_open else number < spec.low
     too_high = number >= spec.high if spec.high_open else number > spec.high
     if too_low or too_high:
@@ -168,6 +169,15 @@ SHARED_PARAMS = (
     _p('delay_steps', INTEGER, 20, 'samples',
        "Input delay N in samples (shared nominal value; the plant's is the true delay)",
        low=0, high=MAX_DELAY_STEPS),
+    _p('lockstep', BOOL, False, '',
+       'Deterministic sim-time run: the plant advances one sample only when the command for '
+       'it has arrived, and owns /clock', read_only=True),
+    _p('executor', STRING, 'events', '',
+       'rclpy executor of the process (events = rclpy.experimental.EventsExecutor)',
+       choices=EXECUTORS, read_only=True),
+    _p('realtime_priority', INTEGER, 0, '',
+       'SCHED_FIFO priority of the process, 1-99 (0: normal scheduling); warned about and '
+       'ignored when not permitted', low=0, high=99, read_only=True),
 )
 
 CONTROLLER_PARAMS = (
@@ -190,11 +200,21 @@ CONTROLLER_PARAMS = (
     _p('predictor_inputs', STRING, 'control_law', '',
        'Inputs y_1..y_N of the predictor: re-evaluated control law (as printed in Eqs. 25, '
        '36) or the issued commands still in flight', choices=PREDICTOR_INPUTS),
-    _p('pressure_min', DOUBLE, -INF, 'Pa', 'Lower saturation of the pressure command'),
-    _p('pressure_max', DOUBLE, INF, 'Pa', 'Upper saturation of the pressure command'),
+    _p('pressure_min', DOUBLE, -INF, 'Pa', 'Lower saturation of the pressure command',
+       allow_infinite=True),
+    _p('pressure_max', DOUBLE, INF, 'Pa', 'Upper saturation of the pressure command',
+       allow_infinite=True),
     _p('mode_switch_blend', DOUBLE, 0.05, 's',
        'Time constant over which the command difference at a mode or gain change decays '
        '(bumpless transfer); 0 switches hard', low=0.0, high=10.0),
+    _p('safe_mode', STRING, 'vent', '',
+       'Command on a fault: vent (0 Pa gauge, clipped to the limits) or hold (the last '
+       'valid command)', choices=SAFE_MODES),
+    _p('state_timeout', DOUBLE, 0.05, 's',
+       'A state older than this (wall clock) is stale: fault and safe command', **_POSITIVE),
+    _p('reference_timeout', DOUBLE, 0.1, 's',
+       'A reference older than this (wall clock) is stale: fault and safe command',
+       **_POSITIVE),
 )
 
 PLANT_PARAMS = (
@@ -240,9 +260,15 @@ PLANT_PARAMS = (
     _p('disturbance.friction_velocity', DOUBLE, 1e-3, 'm/s',
        'Needle model: rate below which Coulomb friction scales linearly (stiction band)',
        **_POSITIVE),
-    _p('lockstep', BOOL, False, '',
-       'Advance one sample only when the command for it has arrived (owns /clock)',
-       read_only=True),
+    _p('wait_for_subscribers', INTEGER, 1, '',
+       'Subscriptions to the state topic required before sample 0 (the controller, plus the '
+       'master in lockstep, plus recorders)', low=0, high=100, read_only=True),
+    _p('lockstep_timeout', DOUBLE, 0.5, 's',
+       'Lockstep: a command awaited longer than this (wall clock) is reported and the state '
+       're-sent', **_POSITIVE),
+    _p('clock_every', INTEGER, 10, 'samples',
+       'Lockstep: publish /clock every this many samples (a 1 kHz /clock costs every '
+       'sim-time node CPU)', low=1, high=1000, read_only=True),
 )
 
 MASTER_PARAMS = (
@@ -261,6 +287,22 @@ MASTER_PARAMS = (
        'Reference points published ahead (defaults to delay_steps)',
        low=0, high=MAX_DELAY_STEPS, default_from='delay_steps'),
     _p('feedforward', BOOL, True, '', 'Publish x2D and x3D (false: zeros)'),
+    _p('device_topic', STRING, '/master/device/joint_states', '',
+       'Device mode: sensor_msgs/JointState of the master device', read_only=True),
+    _p('device_force_topic', STRING, '/master/device/force', '',
+       'Device mode: where the reflected force is forwarded (geometry_msgs/WrenchStamped)',
+       read_only=True),
+    _p('device_joint', STRING, '', '',
+       'Device mode: joint name to follow (empty: the first joint)', read_only=True),
+    _p('motion_scale', DOUBLE, 1.0, '', 'Device mode: slave motion per unit of master motion'),
+    _p('device_offset', DOUBLE, 0.0, 'm', 'Device mode: master position mapped to x1D = 0'),
+    _p('workspace_min', DOUBLE, 0.0, 'm', 'Device mode: smallest commanded depth'),
+    _p('workspace_max', DOUBLE, 0.05, 'm', 'Device mode: largest commanded depth'),
+    _p('velocity_limit', DOUBLE, 0.02, 'm/s', 'Device mode: largest commanded rate',
+       **_POSITIVE),
+    _p('device_timeout', DOUBLE, 0.1, 's',
+       'Device mode: a device sample older than this is stale (the reference holds)',
+       **_POSITIVE),
 )
 
 REFLECTOR_PARAMS = (

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pneu_teleop.core.controllers import Controller
+from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.metrics import compute_metrics
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.core.reference import Reference
@@ -90,7 +91,11 @@ def reference_table(reference_config, samples):
     :param reference_config: a :class:`~pneu_teleop.core.config.ReferenceConfig`
     :param samples: K, the samples of the run
     :returns: three lists (x1D, x2D, x3D) of length K + preview_steps
+    :raises ConfigError: for ``trajectory: device``, which only a live master can provide
     """
+    if reference_config.trajectory == 'device':
+        raise ConfigError('master_reference.trajectory: "device" follows a live master '
+                          'device; offline runs need a scripted trajectory')
     return Reference(reference_config).table(samples + reference_config.preview_steps)
 
 

@@ -1,0 +1,322 @@
+"""
+``pneu-teleop run``: start the ROS 2 graph of a scenario, observe it, stop it, score it.
+
+The scenario file plus ``--set`` overrides is written to one ROS 2 parameter file, which
+every node reads (``--ros-args --params-file``), so the graph is configured exactly as the
+offline simulator. The nodes run one process each (as ``ros2 run`` would) or composed in one
+process (:mod:`pneu_teleop.nodes.graph`). An observer node in this process subscribes to the
+control topics and ``/diagnostics``; the plant starts once the controller, the observer (and
+in lockstep the master) subscribe to its state. The run ends after the scenario's samples
+(lockstep) or its duration of wall-clock time (real time); then every process gets SIGINT
+(each publishes its safe output), and any that has not exited after a grace period is
+killed and its Fast DDS shared-memory files are cleaned.
+"""
+
+import bisect
+from dataclasses import dataclass, field
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+from pneu_teleop.core.metrics import compute_metrics
+from pneu_teleop.core.parameters import NODES, SHARED
+from pneu_teleop.nodes.common import RECORD_QOS, stamp_ns, TOPICS
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.task import Future
+from sensor_msgs.msg import FluidPressure, JointState
+from trajectory_msgs.msg import JointTrajectory
+import yaml
+
+MODULES = {name: f'pneu_teleop.nodes.{name}' for name in NODES}
+_NEVER = Future()
+GRACE = 5.0
+
+
+class GraphError(RuntimeError):
+    """The graph did not start, did not finish, or left something behind."""
+
+
+@dataclass
+class GraphRun:
+    """
+    What a run of the graph did.
+
+    ``x1``, ``x2``, ``command``, ``estimate``, ``x1_ref`` are per sample (lockstep: sample k
+    at index k); ``time`` is from the master's start (real time) or sim time (lockstep).
+    """
+
+    time: np.ndarray
+    x1_ref: np.ndarray
+    x1: np.ndarray
+    x2: np.ndarray
+    command: np.ndarray
+    estimate: np.ndarray
+    metrics: dict
+    timing: dict
+    missing: dict = field(default_factory=dict)
+    exit_codes: dict = field(default_factory=dict)
+
+
+def write_parameter_file(scenario, path, extra):
+    """
+    Write a scenario (file and overrides as given) as one ROS 2 parameter file.
+
+    :param scenario: the :class:`~pneu_teleop.core.config.Scenario`
+    :param path: where to write
+    :param extra: {parameter: value} for every node (run settings such as lockstep)
+    """
+    document = {}
+    for section, params in scenario.given.items():
+        merged = dict(params)
+        if section == SHARED:
+            merged.update(extra)
+        if merged:
+            document[section] = {'ros__parameters': _nested(merged)}
+    document.setdefault(SHARED, {'ros__parameters': _nested(extra)})
+    pathlib.Path(path).write_text(yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
+
+
+def _nested(flat):
+    tree = {}
+    for name, value in flat.items():
+        node = tree
+        parts = name.split('.')
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return tree
+
+
+class Observer:
+    """
+    Subscribe to the graph's topics and keep every sample.
+
+    :param context: the rclpy context
+    """
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('pneu_teleop_run_observer', context=context)
+        self.states = {}
+        self.commands = {}
+        self.estimates = {}
+        self.references = []
+        self.diagnostics = {}
+        self.feedback = 0
+        node = self.node
+        node.create_subscription(JointState, TOPICS['state'], self._on_state, RECORD_QOS)
+        node.create_subscription(FluidPressure, TOPICS['command'], self._on_command, RECORD_QOS)
+        node.create_subscription(WrenchStamped, TOPICS['estimate'], self._on_estimate,
+                                 RECORD_QOS)
+        node.create_subscription(JointTrajectory, TOPICS['reference'], self._on_reference,
+                                 RECORD_QOS)
+        node.create_subscription(WrenchStamped, TOPICS['feedback'], self._on_feedback,
+                                 RECORD_QOS)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+
+    def _on_state(self, message):
+        self.states[stamp_ns(message.header.stamp)] = (message.position[0],
+                                                       message.velocity[0])
+
+    def _on_command(self, message):
+        self.commands[stamp_ns(message.header.stamp)] = message.fluid_pressure
+
+    def _on_estimate(self, message):
+        self.estimates[stamp_ns(message.header.stamp)] = message.wrench.force.x
+
+    def _on_reference(self, message):
+        self.references.append((stamp_ns(message.header.stamp),
+                                [p.positions[0] for p in message.points]))
+
+    def _on_feedback(self, message):
+        self.feedback += 1
+
+    def _on_diagnostics(self, message):
+        for status in message.status:
+            if status.name.startswith('pneu_teleop/'):
+                self.diagnostics[status.name.split('/', 1)[1]] = {
+                    item.key: _number(item.value) for item in status.values}
+
+
+def _number(text):
+    try:
+        return float(text) if any(c in text for c in '.en') else int(text)
+    except ValueError:
+        return text
+
+
+def _start(command, log_path, env):
+    log = open(log_path, 'w', encoding='utf-8')
+    try:
+        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+    finally:
+        log.close()
+
+
+def stop_processes(processes):
+    """
+    Stop child processes: SIGINT, a grace period, then SIGKILL and a shared-memory clean-up.
+
+    :param processes: {name: Popen}
+    :returns: {name: exit code}
+    """
+    for process in processes.values():
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGINT)
+    deadline = time.monotonic() + GRACE
+    killed = False
+    for process in processes.values():
+        try:
+            process.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+            killed = True
+    if killed:
+        clean_shared_memory()
+    return {name: process.returncode for name, process in processes.items()}
+
+
+def clean_shared_memory():
+    """Remove the Fast DDS shared-memory files that killed processes leave in /dev/shm."""
+    tool = pathlib.Path(sys.executable).with_name('fastdds')
+    if tool.exists():
+        subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, check=False,
+                       timeout=30)
+
+
+def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
+              startup_timeout=60.0, extra_parameters=None, progress=None):
+    """
+    Run a scenario's ROS 2 graph and observe it.
+
+    :param scenario: the :class:`~pneu_teleop.core.config.Scenario`
+    :param lockstep: deterministic sim-time run (else real time at 1 kHz)
+    :param composed: all nodes in one process (else one process per node)
+    :param duration: seconds to run (default: the scenario's duration)
+    :param log_dir: where the parameter file and the nodes' logs go (default: a temp dir)
+    :param startup_timeout: seconds allowed until the first state arrives
+    :param extra_parameters: {name: value} added for every node
+    :param progress: ``None`` or a function ``progress(done, total)`` in samples
+    :returns: a :class:`GraphRun`
+    :raises GraphError: when the graph does not start or does not finish in time
+    """
+    duration = scenario.reference.duration if duration is None else duration
+    samples = round(duration / scenario.sample_period)
+    work = pathlib.Path(log_dir or tempfile.mkdtemp(prefix='pneu_teleop_run_'))
+    work.mkdir(parents=True, exist_ok=True)
+    params_file = work / 'scenario.yaml'
+    extra = {'lockstep': lockstep, 'use_sim_time': lockstep,
+             'wait_for_subscribers': 3 if lockstep else 2}
+    extra.update(extra_parameters or {})
+    write_parameter_file(scenario, params_file, extra)
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    groups = {'graph': 'pneu_teleop.nodes.graph'} if composed else MODULES
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    observer = Observer(context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(observer.node)
+    processes = {}
+    try:
+        for name, module in groups.items():
+            processes[name] = _start([sys.executable, '-m', module] + ros_args,
+                                     work / f'{name}.log', env)
+        _wait(executor, processes, work, lambda: bool(observer.states), startup_timeout,
+              'the first state')
+        first = min(observer.states)
+        if lockstep:
+            period_ns = round(scenario.sample_period * 1e9)
+
+            def finished():
+                if progress is not None:
+                    progress(len(observer.commands), samples)
+                return bool(observer.commands) and \
+                    max(observer.commands) >= (samples - 1) * period_ns
+            _wait(executor, processes, work, finished, startup_timeout + 20 * duration,
+                  f'{samples} lockstep samples')
+        else:
+            end = time.monotonic() + duration
+            _wait(executor, processes, work, lambda: time.monotonic() >= end, duration + 10.0,
+                  'the end of the run')
+        last_diagnostics = time.monotonic() + 1.2
+        _wait(executor, processes, work, lambda: time.monotonic() >= last_diagnostics, 5.0,
+              'diagnostics')
+    finally:
+        codes = stop_processes(processes)
+        executor.shutdown()
+        observer.node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return _assemble(scenario, observer, lockstep, samples, first, codes)
+
+
+def _wait(executor, processes, work, done, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not done():
+        for name, process in processes.items():
+            if process.poll() is not None:
+                log = (work / f'{name}.log').read_text(encoding='utf-8', errors='replace')
+                tail = ' | '.join(log.strip().splitlines()[-3:])
+                raise GraphError(f'{name} exited with code {process.returncode} while waiting '
+                                 f'for {what}: {tail}')
+        if time.monotonic() > deadline:
+            raise GraphError(f'timed out after {timeout:.0f} s waiting for {what} '
+                             f'(logs in {work})')
+        # with a timeout: this rclpy's EventsExecutor would block for good without one
+        executor.spin_until_future_complete(_NEVER, timeout_sec=0.05)
+
+
+def _assemble(scenario, observer, lockstep, samples, first, codes):
+    period_ns = round(scenario.sample_period * 1e9)
+    missing = {}
+    if lockstep:
+        stamps = [k * period_ns for k in range(samples)]
+        time_axis = np.arange(samples) * scenario.sample_period
+        origin = 0
+    else:
+        stamps = sorted(s for s in observer.states
+                        if s - first < round(scenario.reference.duration * 1e9))
+        origin = min(r[0] for r in observer.references) if observer.references else first
+        time_axis = (np.array(stamps, dtype=np.int64) - origin) * 1e-9
+    x1 = np.array([observer.states.get(s, (np.nan, np.nan))[0] for s in stamps])
+    x2 = np.array([observer.states.get(s, (np.nan, np.nan))[1] for s in stamps])
+    command = np.array([observer.commands.get(s, np.nan) for s in stamps])
+    estimate = np.array([observer.estimates.get(s, np.nan) for s in stamps])
+    x1_ref = _reference_at(observer.references, stamps, period_ns)
+    for name, values in (('state', x1), ('command', command), ('estimate', estimate),
+                         ('reference', x1_ref)):
+        count = int(np.count_nonzero(np.isnan(values)))
+        if count:
+            missing[name] = count
+    reference = scenario.reference
+    keep = ~np.isnan(x1_ref) & ~np.isnan(x1)
+    metrics = compute_metrics(time_axis[keep], x1_ref[keep], x1[keep], reference.start_time,
+                              reference.trajectory, reference.amplitude,
+                              reference.sample_period)
+    return GraphRun(time_axis, x1_ref, x1, x2, command, estimate, metrics,
+                    dict(observer.diagnostics), missing, codes)
+
+
+def _reference_at(references, stamps, period_ns):
+    """x1D at each state stamp: the newest window at or before it, indexed by the lag."""
+    references = sorted(references, key=lambda item: item[0])
+    starts = [item[0] for item in references]
+    values = np.full(len(stamps), np.nan)
+    for index, stamp in enumerate(stamps):
+        position = bisect.bisect_right(starts, stamp + period_ns // 2) - 1
+        if position < 0:
+            continue
+        start, window = references[position]
+        offset = max(0, (stamp - start + period_ns // 2) // period_ns)
+        values[index] = window[min(offset, len(window) - 1)]
+    return values

@@ -1,0 +1,525 @@
+"""
+What every pneu_teleop node shares.
+
+Parameters from the table, QoS, timing, diagnostics, and the Jazzy node life cycle.
+
+Nodes only convert messages and call :mod:`pneu_teleop.core`; nothing numerical lives here.
+
+QoS (DESIGN section 3): the control topics (reference, state, command, force, estimate,
+feedback) are RELIABLE and VOLATILE. On loopback reliability costs little, and a lockstep run
+must never lose a sample. Writers keep the last 1000 samples (1 s), so a slower reader such as
+a recorder catches up without loss; the control loop's readers keep 10 and use the newest
+sample (or, in lockstep, the one whose stamp they wait for), so no backlog adds latency.
+``/diagnostics`` uses the ROS default (RELIABLE, KEEP_LAST 10).
+"""
+
+import bisect
+import math
+import os
+import signal
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pneu_teleop.core import parameters as P
+from pneu_teleop.core.config import resolve_values
+from pneu_teleop.core.errors import ConfigError
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import (
+    InvalidParameterTypeException, InvalidParameterValueException,
+    ParameterUninitializedException)
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
+    SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+# Writers keep 1 s of samples, so a reader that falls behind (a recorder, the run observer,
+# a process starved on a 2-core machine) catches up without loss.
+PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+# The control loop's readers: a short queue; they use the newest sample (or the one whose
+# stamp they wait for in lockstep, where one sample is in flight at a time).
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE)
+# Readers that must see every sample (recorders, the run observer).
+RECORD_QOS = PUBLISH_QOS
+
+JOINT = 'insertion'
+
+TOPICS = {
+    'reference': '/master/reference',
+    'state': '/slave/joint_states',
+    'command': '/slave/pressure_command',
+    'force': '/slave/force',
+    'estimate': '/controller/disturbance_estimate',
+    'feedback': '/master/force_feedback',
+}
+
+_KINDS = {
+    P.DOUBLE: ParameterType.PARAMETER_DOUBLE,
+    P.INTEGER: ParameterType.PARAMETER_INTEGER,
+    P.BOOL: ParameterType.PARAMETER_BOOL,
+    P.STRING: ParameterType.PARAMETER_STRING,
+    P.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+}
+
+
+def descriptor(spec):
+    """
+    Build the ROS parameter descriptor of a table entry.
+
+    :param spec: a :class:`~pneu_teleop.core.parameters.ParamSpec`
+    :returns: the :class:`rcl_interfaces.msg.ParameterDescriptor`
+    """
+    unit = f' [{spec.unit}]' if spec.unit else ''
+    rule = spec.range_text()
+    result = ParameterDescriptor(
+        name=spec.name, type=_KINDS[spec.kind], description=spec.description + unit,
+        additional_constraints=rule, read_only=spec.read_only,
+        # an empty list would be typed BYTE_ARRAY; the callback enforces double[]
+        dynamic_typing=spec.kind == P.DOUBLE_ARRAY)
+    if spec.kind == P.DOUBLE and not (math.isinf(spec.low) and math.isinf(spec.high)):
+        result.floating_point_range = [
+            FloatingPointRange(from_value=spec.low, to_value=spec.high, step=0.0)]
+    elif spec.kind == P.INTEGER and not (math.isinf(spec.low) and math.isinf(spec.high)):
+        result.integer_range = [IntegerRange(
+            from_value=int(spec.low) if math.isfinite(spec.low) else -2 ** 63,
+            to_value=int(spec.high) if math.isfinite(spec.high) else 2 ** 63 - 1, step=1)]
+    return result
+
+
+def stamp_ns(stamp):
+    """
+    Return a ``builtin_interfaces/Time`` as integer nanoseconds.
+
+    :param stamp: the stamp
+    :returns: nanoseconds
+    """
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def set_stamp(header, nanoseconds):
+    """
+    Write integer nanoseconds into a header's stamp.
+
+    :param header: a ``std_msgs/Header``
+    :param nanoseconds: the time
+    """
+    header.stamp.sec, header.stamp.nanosec = divmod(int(nanoseconds), 1_000_000_000)
+
+
+def finite(*values):
+    """
+    Tell whether every value is a finite number.
+
+    :param values: floats
+    :returns: True when all are finite
+    """
+    return all(math.isfinite(value) for value in values)
+
+
+class LoopStats:
+    """
+    Period, duration and latency statistics of a node's main loop, over a sliding window.
+
+    :param period: the nominal period T (s)
+    :param window: how many samples the percentiles cover
+    """
+
+    def __init__(self, period, window=2000):
+        self.period = period
+        self.window = window
+        self.reset()
+
+    def reset(self):
+        """Forget everything."""
+        self.periods = []
+        self.durations = []
+        self.latencies = []
+        self.count = 0
+        self.overruns = 0
+        self.skipped = 0
+        self._last = None
+        self._started = None
+
+    def tick(self, now, duration=None, latency=None, skipped=0):
+        """
+        Record one loop iteration.
+
+        :param now: monotonic time of the iteration (s)
+        :param duration: how long the iteration's work took (s)
+        :param latency: input-to-output latency (s), when it applies
+        :param skipped: samples the loop had to catch up on
+        """
+        if self._last is not None:
+            period = now - self._last
+            _push(self.periods, period, self.window)
+            if period > 1.5 * self.period:
+                self.overruns += 1
+        else:
+            self._started = now
+        self._last = now
+        self.count += 1
+        self.skipped += skipped
+        if duration is not None:
+            _push(self.durations, duration, self.window)
+        if latency is not None:
+            _push(self.latencies, latency, self.window)
+
+    def summary(self):
+        """
+        Summarise the window.
+
+        :returns: a dict of figures (rates in Hz, times in ms)
+        """
+        figures = {'samples': self.count, 'overruns': self.overruns,
+                   'ticks_skipped': self.skipped}
+        if self.periods:
+            ordered = sorted(self.periods)
+            mean = sum(ordered) / len(ordered)
+            errors = sorted(abs(p - self.period) for p in ordered)
+            figures.update(rate_hz=1.0 / mean if mean > 0 else 0.0,
+                           period_error_p50_ms=1e3 * _percentile(errors, 50),
+                           period_error_p99_ms=1e3 * _percentile(errors, 99),
+                           period_error_max_ms=1e3 * errors[-1])
+        if self.durations:
+            ordered = sorted(self.durations)
+            figures.update(work_p50_ms=1e3 * _percentile(ordered, 50),
+                           work_p99_ms=1e3 * _percentile(ordered, 99))
+        if self.latencies:
+            ordered = sorted(self.latencies)
+            figures.update(latency_p50_ms=1e3 * _percentile(ordered, 50),
+                           latency_p99_ms=1e3 * _percentile(ordered, 99),
+                           latency_p999_ms=1e3 * _percentile(ordered, 99.9))
+        return figures
+
+
+def _push(values, value, window):
+    values.append(value)
+    if len(values) > 2 * window:
+        del values[:-window]
+
+
+def _percentile(ordered, percent):
+    index = min(len(ordered) - 1, max(0, math.ceil(percent / 100.0 * len(ordered)) - 1))
+    return ordered[index]
+
+
+class TeleopNode(Node):
+    """
+    A node whose parameters come from the table, validated at start-up and at every set.
+
+    Subclasses set :attr:`NODE` and implement :meth:`build` (values -> configuration,
+    raising :class:`ConfigError`) and :meth:`apply` (take a new configuration, between
+    cycles).
+
+    :param kwargs: passed to :class:`rclpy.node.Node` (context, parameter_overrides, ...)
+    """
+
+    NODE = ''
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE, **kwargs)
+        self.specs = P.node_specs(self.NODE)
+        self._declare()
+        self.values = self._read_values()
+        self.config = self.build(self.values)
+        self.period = self.values['sample_period']
+        self.period_ns = round(self.period * 1e9)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.counters = {'rejected_inputs': 0, 'stale_events': 0}
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._accepted)
+        self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
+
+    # parameters -----------------------------------------------------------------------
+    def _declare(self):
+        ordered = sorted(self.specs.values(), key=lambda spec: bool(spec.default_from))
+        for spec in ordered:
+            default = spec.default
+            if spec.default_from:
+                source = spec.default_from
+                if source == spec.name:
+                    default = next(s.default for s in P.SHARED_PARAMS if s.name == source)
+                else:
+                    default = self.get_parameter(source).value
+            try:
+                self.declare_parameter(spec.name, default, descriptor(spec))
+            except (InvalidParameterTypeException, InvalidParameterValueException) as error:
+                raise ConfigError(f'{self.NODE}.{spec.name}: {_one_line(error)}') from None
+
+    def _read_values(self):
+        given = {}
+        for name in self.specs:
+            try:
+                given[name] = self.get_parameter(name).value
+            except ParameterUninitializedException:
+                given[name] = []
+        return self._resolve(given)
+
+    def _resolve(self, given):
+        values = resolve_values({self.NODE: given}, 'parameters')[self.NODE]
+        return values
+
+    def _validate(self, parameters):
+        changes = {}
+        for parameter in parameters:
+            spec = self.specs.get(parameter.name)
+            if spec is None:
+                continue  # not ours (use_sim_time, qos overrides, ...): never rejected here
+            value = parameter.value
+            if spec.kind == P.DOUBLE_ARRAY and isinstance(value, (list, tuple)):
+                value = list(value)
+            try:
+                changes[parameter.name] = spec.check(value)
+            except ConfigError as error:
+                return SetParametersResult(successful=False, reason=f'{parameter.name}: {error}')
+        if changes:
+            candidate = dict(self.values)
+            candidate.update(changes)
+            try:
+                self.build(candidate)
+            except ConfigError as error:
+                return SetParametersResult(successful=False, reason=_strip_source(str(error)))
+        return SetParametersResult(successful=True)
+
+    def _accepted(self, parameters):
+        changes = {p.name: p.value for p in parameters if p.name in self.specs}
+        if not changes:
+            return
+        for name, value in changes.items():
+            if self.specs[name].kind == P.DOUBLE_ARRAY:
+                changes[name] = [float(v) for v in value]
+        self.values = {**self.values, **changes}
+        self.config = self.build(self.values)
+        self.apply(self.config)
+        self.get_logger().info(
+            'parameters changed: ' + ', '.join(f'{k}={v!r}' for k, v in changes.items()))
+
+    def build(self, values):
+        """
+        Turn resolved values into the node's configuration.
+
+        :param values: {name: value}
+        :returns: the configuration
+        :raises ConfigError: when a rule is broken
+        """
+        return values
+
+    def apply(self, config):
+        """
+        Take a new configuration; called after a successful parameter set.
+
+        :param config: as from :meth:`build`
+        """
+
+    # diagnostics ----------------------------------------------------------------------
+    def diagnostic_values(self):
+        """
+        Return the figures to publish on /diagnostics (subclasses extend).
+
+        :returns: a dict of name -> value
+        """
+        return dict(self.counters)
+
+    def diagnostic_level(self):
+        """
+        Return the diagnostic level and message.
+
+        :returns: (level byte, message)
+        """
+        return DiagnosticStatus.OK, 'running'
+
+    def _publish_diagnostics(self):
+        level, message = self.diagnostic_level()
+        status = DiagnosticStatus(level=level, name=f'pneu_teleop/{self.get_name()}',
+                                  message=message, hardware_id='pneu_teleop')
+        status.values = [KeyValue(key=key, value=_format(value))
+                         for key, value in self.diagnostic_values().items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics.publish(array)
+
+    def monotonic(self):
+        """
+        Return the steady clock in seconds.
+
+        :returns: seconds
+        """
+        return time.monotonic()
+
+    def on_shutdown(self):
+        """Publish whatever leaves the actuator safe (subclasses that command pressure)."""
+
+
+def _format(value):
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)
+
+
+def _one_line(error):
+    return ' '.join(str(error).split())
+
+
+def _strip_source(message):
+    prefix = 'parameters: '
+    return message[len(prefix):] if message.startswith(prefix) else message
+
+
+def make_executor(kind, context=None):
+    """
+    Create the process's executor.
+
+    :param kind: ``events``, ``single_threaded`` or ``multi_threaded``
+    :param context: the rclpy context
+    :returns: the executor
+    """
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'multi_threaded':
+        return MultiThreadedExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def apply_realtime_priority(priority, logger):
+    """
+    Put the process under SCHED_FIFO at a priority, before the executor starts its threads.
+
+    :param priority: 1-99, or 0 to leave scheduling alone
+    :param logger: where to warn when it is not permitted
+    :returns: True when applied
+    """
+    if priority <= 0:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as error:
+        logger.warning(f'realtime_priority {priority}: not permitted ({error.strerror}); '
+                       f'running with normal scheduling')
+        return False
+    logger.info(f'running under SCHED_FIFO priority {priority}')
+    return True
+
+
+def run_nodes(factories, args=None):
+    """
+    Run nodes in this process with one executor: the Jazzy life cycle.
+
+    ``rclpy.init``, create, spin; SIGINT or SIGTERM (or an external shutdown) ends the spin;
+    then each node's :meth:`TeleopNode.on_shutdown` publishes its safe output, the nodes are
+    destroyed and ``rclpy.try_shutdown`` runs. rclpy's own signal handlers are not installed,
+    so the context is still valid for that last publication; the signals complete a future
+    the executor spins on (an exception raised inside a callback of the EventsExecutor would
+    not unwind cleanly).
+
+    :param factories: callables that create the nodes (each given no arguments)
+    :param args: command-line arguments (``--ros-args ...``); default ``sys.argv``
+    :returns: the exit code (1 when a node's parameters are invalid)
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = Future()
+
+    def request_stop(signum, frame):
+        if not stop.done():
+            stop.set_result(signum)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    nodes = []
+    executor = None
+    code = 0
+    try:
+        for factory in factories:
+            nodes.append(factory())
+        first = nodes[0]
+        apply_realtime_priority(first.values['realtime_priority'], first.get_logger())
+        executor = make_executor(first.values['executor'])
+        for node in nodes:
+            executor.add_node(node)
+        while not stop.done():
+            # with no timeout, this rclpy's EventsExecutor blocks and runs no callback
+            executor.spin_until_future_complete(stop, timeout_sec=1.0)
+    except ConfigError as error:
+        sys.stderr.write(f'pneu_teleop: error: {error}\n')
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.on_shutdown()
+        for node in nodes:
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+    return code
+
+
+def sample_index(nanoseconds, period_ns):
+    """
+    Return the sample index of a stamp on the sample grid.
+
+    :param nanoseconds: the stamp
+    :param period_ns: T in nanoseconds
+    :returns: k
+    """
+    return (nanoseconds + period_ns // 2) // period_ns
+
+
+class StampedBuffer:
+    """
+    The last few messages by stamp: the one for a given stamp, or the newest.
+
+    :param capacity: how many to keep
+    """
+
+    def __init__(self, capacity=64):
+        self.capacity = capacity
+        self._stamps = []
+        self._items = {}
+
+    def put(self, nanoseconds, item):
+        """
+        Store an item under its stamp.
+
+        :param nanoseconds: the stamp
+        :param item: anything
+        """
+        if nanoseconds not in self._items:
+            bisect.insort(self._stamps, nanoseconds)
+        self._items[nanoseconds] = item
+        while len(self._stamps) > self.capacity:
+            del self._items[self._stamps.pop(0)]
+
+    def get(self, nanoseconds):
+        """
+        Return the item stored under a stamp, or ``None``.
+
+        :param nanoseconds: the stamp
+        :returns: the item
+        """
+        return self._items.get(nanoseconds)
+
+    def newest(self):
+        """
+        Return (stamp, item) of the newest item, or ``None``.
+
+        :returns: the pair
+        """
+        if not self._stamps:
+            return None
+        stamp = self._stamps[-1]
+        return stamp, self._items[stamp]
+
+    def clear(self):
+        """Forget everything."""
+        self._stamps.clear()
+        self._items.clear()

@@ -1,0 +1,322 @@
+"""
+The ``controller`` node: the slave controller of DESIGN section 1 around the core.
+
+It computes when a state arrives (the lowest latency): for the state x(t_k) it takes the
+reference window stamped t_k if it has it (in lockstep the master publishes one sample
+ahead, so it has), else the newest window, shifted to start at t_k by its stamp (real time,
+where master and plant keep their own sample clocks; counted as ``unpaired_references``); in
+lockstep it waits for the window of t_k. The command carries the state's stamp.
+
+Safety (DESIGN, issue 3):
+
+- a malformed or non-finite state or reference is dropped and counted
+  (``rejected_inputs``), never used;
+- a state older than ``state_timeout`` or a reference older than ``reference_timeout``
+  (wall clock, checked at 200 Hz), or a computed command that is not finite, latches a
+  fault: from then on every command is the safe command (``safe_mode: vent`` = 0 Pa,
+  ``hold`` = the last valid command, both clipped to the limits), published on each state
+  and at 200 Hz while no state arrives;
+- the fault shows on ``/diagnostics`` (ERROR) and stays until ``~/reset_fault``
+  (``std_srvs/Trigger``) succeeds, which it does only with fresh inputs; the reset restarts
+  the estimator and the command history;
+- on shutdown the node publishes the safe command;
+- no command is ever non-finite or outside ``[pressure_min, pressure_max]``.
+"""
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from pneu_teleop.core import parameters as P
+from pneu_teleop.core.config import controller_config
+from pneu_teleop.core.controllers import Controller
+from pneu_teleop.nodes.common import (
+    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, set_stamp, stamp_ns,
+    StampedBuffer, TeleopNode, TOPICS)
+from sensor_msgs.msg import FluidPressure, JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+WATCHDOG_PERIOD = 0.005
+
+
+class ControllerNode(TeleopNode):
+    """
+    The adaptive-predictive slave controller.
+
+    :param kwargs: passed to :class:`rclpy.node.Node`
+    """
+
+    NODE = P.CONTROLLER
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.lockstep = self.values['lockstep']
+        self.controller = Controller(self.config)
+        self.loop = LoopStats(self.period)
+        self.counters.update(unpaired_references=0, faults=0, duplicate_states=0)
+        self.references = StampedBuffer(64)
+        self.pending_state = None
+        self.last_answer = None
+        self.last_state_time = None
+        self.last_reference_time = None
+        self.last_valid_command = 0.0
+        self.fault = ''
+        self.command = FluidPressure(variance=0.0)
+        self.estimate = WrenchStamped()
+        self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], PUBLISH_QOS)
+        self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], PUBLISH_QOS)
+        self.create_subscription(JointState, TOPICS['state'], self.on_state, CONTROL_QOS)
+        self.create_subscription(JointTrajectory, TOPICS['reference'], self.on_reference,
+                                 CONTROL_QOS)
+        self.create_service(Trigger, '~/reset_fault', self.on_reset)
+        self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
+
+    def build(self, values):
+        """
+        Build the controller configuration (stability conditions included).
+
+        :param values: the resolved parameters
+        :returns: a :class:`~pneu_teleop.core.config.ControllerConfig`
+        """
+        return controller_config(values, 'parameters')
+
+    def apply(self, config):
+        """
+        Hand a new configuration to the core; it takes effect at the next sample, bumplessly.
+
+        :param config: the new configuration
+        """
+        self.controller.configure(config)
+
+    # inputs -----------------------------------------------------------------------------
+    def on_state(self, message):
+        """
+        Take x(t_k) and answer it with u_k.
+
+        :param message: ``sensor_msgs/JointState``
+        """
+        state = _parse_state(message)
+        if state is None:
+            self.counters['rejected_inputs'] += 1
+            return
+        self.last_state_time = self.monotonic()
+        stamp = stamp_ns(message.header.stamp)
+        if self.last_answer is not None and self.last_answer[0] == stamp:
+            self.counters['duplicate_states'] += 1  # lockstep re-send: same answer again
+            self._publish(stamp, self.last_answer[1], self.last_answer[2])
+            return
+        self.pending_state = (stamp, state[0], state[1])
+        self._try_compute()
+
+    def on_reference(self, message):
+        """
+        Store a reference window under its stamp.
+
+        :param message: ``trajectory_msgs/JointTrajectory``
+        """
+        window = _parse_reference(message)
+        if window is None:
+            self.counters['rejected_inputs'] += 1
+            return
+        self.last_reference_time = self.monotonic()
+        self.references.put(stamp_ns(message.header.stamp), window)
+        if self.pending_state is not None:
+            self._try_compute()
+
+    def _try_compute(self):
+        stamp, x1, x2 = self.pending_state
+        window = self.references.get(stamp)
+        if window is None:
+            if self.lockstep and not self.fault:
+                return  # wait for the window of this very sample
+            newest = self.references.newest()
+            if newest is None and not self.fault:
+                return
+            if newest is not None:
+                window = _aligned(newest[1], stamp - newest[0], self.period_ns)
+                self.counters['unpaired_references'] += 1
+        started = self.monotonic()
+        self.pending_state = None
+        if self.fault:
+            command = self.safe_command()
+            estimate = self.controller.estimate
+        else:
+            command = self.controller.compute(x1, x2, window)
+            estimate = self.controller.estimate
+            if not finite(command, estimate):
+                self.latch_fault('computed command is not finite')
+                command = self.safe_command()
+            else:
+                self.last_valid_command = command
+        self.last_answer = (stamp, command, estimate)
+        self._publish(stamp, command, estimate)
+        now = self.monotonic()
+        latency = self.get_clock().now().nanoseconds - stamp
+        self.loop.tick(now, duration=now - started,
+                       latency=latency * 1e-9 if not self.lockstep else None)
+
+    def _publish(self, stamp, command, estimate):
+        set_stamp(self.command.header, stamp)
+        self.command.fluid_pressure = command
+        self.command_pub.publish(self.command)
+        set_stamp(self.estimate.header, stamp)
+        self.estimate.wrench.force.x = estimate
+        self.estimate_pub.publish(self.estimate)
+
+    # safety -----------------------------------------------------------------------------
+    def safe_command(self):
+        """
+        Return the documented safe pressure: vent (0 Pa) or hold, within the limits.
+
+        :returns: the command (Pa)
+        """
+        config = self.config
+        value = 0.0 if self.values['safe_mode'] == 'vent' else self.last_valid_command
+        return min(max(value, config.pressure_min), config.pressure_max)
+
+    def latch_fault(self, reason):
+        """
+        Enter the fault state (idempotent) and command the safe pressure at once.
+
+        :param reason: what happened, for /diagnostics and the log
+        """
+        if self.fault:
+            return
+        self.fault = reason
+        self.counters['faults'] += 1
+        self.get_logger().error(f'fault latched: {reason}; commanding '
+                                f'{self.values["safe_mode"]} until ~/reset_fault')
+        stamp = self.last_answer[0] if self.last_answer else 0
+        self._publish(stamp, self.safe_command(), self.controller.estimate)
+
+    def _stale(self):
+        now = self.monotonic()
+        if self.last_state_time is not None and \
+                now - self.last_state_time > self.values['state_timeout']:
+            return f'state stale for {now - self.last_state_time:.3f} s'
+        if self.last_reference_time is not None and \
+                now - self.last_reference_time > self.values['reference_timeout']:
+            return f'reference stale for {now - self.last_reference_time:.3f} s'
+        if self.pending_state is not None and self.last_reference_time is None and \
+                now - self.last_state_time > self.values['reference_timeout']:
+            return 'no reference received'
+        return ''
+
+    def on_watchdog(self):
+        """Check input freshness; in a fault, keep the safe command flowing."""
+        reason = self._stale()
+        if reason and not self.fault:
+            self.counters['stale_events'] += 1
+            self.latch_fault(reason)
+            if self.pending_state is not None:
+                self._try_compute()
+        elif self.fault and self.last_state_time is not None and \
+                self.monotonic() - self.last_state_time > WATCHDOG_PERIOD:
+            stamp = self.last_answer[0] if self.last_answer else 0
+            self._publish(stamp, self.safe_command(), self.controller.estimate)
+
+    def on_reset(self, request, response):
+        """
+        Clear a latched fault, if the inputs are fresh again.
+
+        :param request: ``std_srvs/Trigger`` request
+        :param response: ``std_srvs/Trigger`` response
+        :returns: the response
+        """
+        if not self.fault:
+            response.success, response.message = True, 'no fault'
+            return response
+        reason = self._stale()
+        if reason or self.last_state_time is None or self.last_reference_time is None:
+            response.success = False
+            response.message = f'fault kept ({self.fault}): inputs not fresh: ' + \
+                (reason or 'no input yet')
+            return response
+        self.get_logger().info(f'fault reset (was: {self.fault})')
+        self.fault = ''
+        self.controller.reset()
+        response.success, response.message = True, 'fault cleared; estimator restarted'
+        return response
+
+    def on_shutdown(self):
+        """Publish the safe command on the way out, and wait for it to be delivered."""
+        stamp = self.last_answer[0] if self.last_answer else 0
+        self._publish(stamp, self.safe_command(), self.controller.estimate)
+        self.command_pub.wait_for_all_acked(timeout=_duration(0.2))
+
+    # diagnostics ------------------------------------------------------------------------
+    def diagnostic_values(self):
+        """
+        Return the controller's figures.
+
+        :returns: counters, loop statistics, mode and fault
+        """
+        values = dict(self.counters)
+        values.update(self.loop.summary())
+        values.update(mode=self.config.mode, fault=self.fault or 'none',
+                      d_hat=self.controller.d_hat)
+        return values
+
+    def diagnostic_level(self):
+        """
+        Return ERROR while a fault is latched.
+
+        :returns: (level, message)
+        """
+        if self.fault:
+            return DiagnosticStatus.ERROR, f'fault: {self.fault}'
+        return DiagnosticStatus.OK, f'{self.config.mode} running'
+
+
+def _duration(seconds):
+    from rclpy.duration import Duration
+    return Duration(seconds=seconds)
+
+
+def _aligned(window, lag_ns, period_ns):
+    """Drop the points of a window that lie before the state's time (real time only)."""
+    shift = (lag_ns + period_ns // 2) // period_ns
+    if shift <= 0:
+        return window
+    shift = min(shift, len(window[0]) - 1)
+    return tuple(column[shift:] for column in window)
+
+
+def _parse_state(message):
+    """Return (x1, x2) from a well-formed, finite JointState, else None."""
+    try:
+        index = list(message.name).index(JOINT) if message.name else 0
+        x1, x2 = message.position[index], message.velocity[index]
+    except (ValueError, IndexError):
+        return None
+    if not finite(x1, x2):
+        return None
+    return x1, x2
+
+
+def _parse_reference(message):
+    """Return (x1D list, x2D list, x3D list) from a well-formed, finite window, else None."""
+    names = list(message.joint_names)
+    if names and names != [JOINT]:
+        return None
+    if not message.points:
+        return None
+    window = ([], [], [])
+    for point in message.points:
+        if len(point.positions) < 1:
+            return None
+        values = (point.positions[0], point.velocities[0] if len(point.velocities) else 0.0,
+                  point.accelerations[0] if len(point.accelerations) else 0.0)
+        if not finite(*values):
+            return None
+        for column, value in zip(window, values):
+            column.append(value)
+    return window
+
+
+def main(args=None):
+    """Run the controller node (``ros2 run pneu_teleop controller``)."""
+    return run_nodes([ControllerNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,144 @@
+"""
+The ``force_reflector`` node: haptic feedback for the operator.
+
+It takes the measured interaction force (``/slave/force``, ``source: sensor``) or the
+controller's disturbance estimate (``/controller/disturbance_estimate``, ``source:
+estimate``: sensorless feedback), passes each sample through
+:class:`~pneu_teleop.core.reflector.ForceReflector` (scaling, first-order low-pass,
+saturation, rate limit) and publishes ``/master/force_feedback`` with the input's stamp.
+
+A watchdog at 100 Hz (steady clock) fades the output to zero through the same filter and rate
+limit when the input is older than ``timeout``. Malformed or non-finite inputs are dropped
+and counted. On shutdown it publishes zero force.
+"""
+
+from geometry_msgs.msg import WrenchStamped
+from pneu_teleop.core import parameters as P
+from pneu_teleop.core.config import ReflectorConfig
+from pneu_teleop.core.reflector import ForceReflector
+from pneu_teleop.nodes.common import (
+    CONTROL_QOS, finite, LoopStats, PUBLISH_QOS, run_nodes, TeleopNode, TOPICS)
+
+WATCHDOG_PERIOD = 0.01
+
+
+class ForceReflectorNode(TeleopNode):
+    """
+    Scale, filter and limit the interaction force for the master.
+
+    :param kwargs: passed to :class:`rclpy.node.Node`
+    """
+
+    NODE = P.REFLECTOR
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.reflector = ForceReflector(self.config)
+        self.loop = LoopStats(self.period)
+        self.last_input_time = None
+        self.fading = False
+        self.output = WrenchStamped()
+        self.feedback_pub = self.create_publisher(WrenchStamped, TOPICS['feedback'],
+                                                  PUBLISH_QOS)
+        self.create_subscription(WrenchStamped, TOPICS['force'], self.on_sensor, CONTROL_QOS)
+        self.create_subscription(WrenchStamped, TOPICS['estimate'], self.on_estimate,
+                                 CONTROL_QOS)
+        self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
+
+    def build(self, values):
+        """
+        Build the reflector configuration.
+
+        :param values: the resolved parameters
+        :returns: a :class:`~pneu_teleop.core.config.ReflectorConfig`
+        """
+        names = ReflectorConfig.__dataclass_fields__
+        return ReflectorConfig(**{name: values[name] for name in names})
+
+    def apply(self, config):
+        """
+        Take new settings; the filter state carries over.
+
+        :param config: the new configuration
+        """
+        self.reflector.configure(config)
+
+    def on_sensor(self, message):
+        """
+        Take a force-sensor sample.
+
+        :param message: ``geometry_msgs/WrenchStamped`` on /slave/force
+        """
+        self.on_input(message, 'sensor')
+
+    def on_estimate(self, message):
+        """
+        Take a disturbance-estimate sample.
+
+        :param message: ``geometry_msgs/WrenchStamped`` on the estimate topic
+        """
+        self.on_input(message, 'estimate')
+
+    def on_input(self, message, source):
+        """
+        Reflect one sample of the selected source.
+
+        :param message: ``geometry_msgs/WrenchStamped``
+        :param source: which topic it came from
+        """
+        if source != self.config.source:
+            return
+        force = message.wrench.force.x
+        if not finite(force):
+            self.counters['rejected_inputs'] += 1
+            return
+        self.last_input_time = self.monotonic()
+        self.fading = False
+        self.output.header.stamp = message.header.stamp
+        self._publish(self.reflector.step(force, self.period))
+        self.loop.tick(self.last_input_time)
+
+    def on_watchdog(self):
+        """Fade to zero while the input is stale."""
+        if self.last_input_time is None:
+            return
+        if self.monotonic() - self.last_input_time <= self.config.timeout:
+            return
+        if not self.fading:
+            self.fading = True
+            self.counters['stale_events'] += 1
+        if self.reflector.output != 0.0 or self.reflector.filtered != 0.0:
+            self.output.header.stamp = self.get_clock().now().to_msg()
+            self._publish(self.reflector.step(None, WATCHDOG_PERIOD))
+            if abs(self.reflector.output) < 1e-9:
+                self.reflector.reset()
+
+    def _publish(self, force):
+        self.output.wrench.force.x = force
+        self.feedback_pub.publish(self.output)
+
+    def on_shutdown(self):
+        """Leave the operator with zero force."""
+        self.output.header.stamp = self.get_clock().now().to_msg()
+        self._publish(0.0)
+
+    def diagnostic_values(self):
+        """
+        Return the reflector's figures.
+
+        :returns: counters, loop statistics and the output
+        """
+        values = dict(self.counters)
+        values.update(self.loop.summary())
+        values.update(output_n=self.reflector.output, fading=self.fading,
+                      source=self.config.source)
+        return values
+
+
+def main(args=None):
+    """Run the force reflector node (``ros2 run pneu_teleop force_reflector``)."""
+    return run_nodes([ForceReflectorNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

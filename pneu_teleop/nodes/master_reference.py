@@ -1,0 +1,220 @@
+"""
+The ``master_reference`` node: the master unit.
+
+It publishes ``/master/reference`` (``trajectory_msgs/JointTrajectory``, joint
+``insertion``): ``points[i]`` is the reference at ``stamp + i T`` with ``time_from_start =
+i T``. Scripted trajectories publish ``preview_steps + 1`` points; ``trajectory: device``
+publishes one point.
+
+- **Scripted, real time:** a 1 kHz timer on the steady clock; the trajectory's time starts at
+  the first tick with a subscriber. Each tick publishes the window one sample ahead (for
+  t_{k+1}), so it is at the controller before the state it belongs to.
+- **Scripted, lockstep:** driven by the plant's states (no timer, no /clock): on x(t_k) the
+  node publishes the window for t_{k+1} (and, at the start, for t_k). A repeated state gets
+  the same windows again.
+- **Device:** follows a master device's ``sensor_msgs/JointState`` on ``device_topic``
+  through :class:`~pneu_teleop.core.reflector.DeviceMapping` (motion scaling, workspace
+  limits, velocity limit); a stale, malformed or non-finite device sample is dropped and the
+  reference holds.
+
+``/master/force_feedback`` is received (its magnitude is reported on /diagnostics); in
+device mode it is forwarded to ``device_force_topic``.
+"""
+
+from builtin_interfaces.msg import Duration as DurationMessage
+from geometry_msgs.msg import WrenchStamped
+from pneu_teleop.core import parameters as P
+from pneu_teleop.core.config import reference_config
+from pneu_teleop.core.reference import Reference
+from pneu_teleop.core.reflector import DeviceMapping
+from pneu_teleop.nodes.common import (
+    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, set_stamp,
+    stamp_ns, TeleopNode, TOPICS)
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+
+class MasterReferenceNode(TeleopNode):
+    """
+    The master: scripted trajectories with preview, or a live device.
+
+    :param kwargs: passed to :class:`rclpy.node.Node`
+    """
+
+    NODE = P.MASTER
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.lockstep = self.values['lockstep']
+        self.device = self.values['trajectory'] == 'device'
+        self.loop = LoopStats(self.period)
+        self.counters.update(feedback_messages=0)
+        self.feedback = 0.0
+        self.published_up_to = -1
+        self.started_ns = None
+        self.reference = None if self.device else Reference(self.config)
+        points = 1 if self.device else self.config.preview_steps + 1
+        self.message = JointTrajectory(joint_names=[JOINT])
+        self.message.points = [
+            JointTrajectoryPoint(positions=[0.0], velocities=[0.0], accelerations=[0.0],
+                                 time_from_start=_duration(i * self.period_ns))
+            for i in range(points)]
+        self.reference_pub = self.create_publisher(JointTrajectory, TOPICS['reference'],
+                                                   PUBLISH_QOS)
+        self.create_subscription(WrenchStamped, TOPICS['feedback'], self.on_feedback,
+                                 CONTROL_QOS)
+        if self.device:
+            self.mapping = DeviceMapping(self.values)
+            self.device_position = None
+            self.device_time = None
+            self.device_force_pub = self.create_publisher(
+                WrenchStamped, self.values['device_force_topic'], PUBLISH_QOS)
+            self.create_subscription(JointState, self.values['device_topic'], self.on_device,
+                                     CONTROL_QOS)
+        if self.lockstep and not self.device:
+            self.create_subscription(JointState, TOPICS['state'], self.on_state, CONTROL_QOS)
+        else:
+            self.create_timer(self.period, self.on_tick, clock=self.steady)
+
+    def build(self, values):
+        """
+        Build the reference configuration.
+
+        :param values: the resolved parameters
+        :returns: a :class:`~pneu_teleop.core.config.ReferenceConfig`
+        """
+        return reference_config(values, 'parameters')
+
+    def apply(self, config):
+        """
+        Take new trajectory or device settings from the next sample on.
+
+        :param config: the new :class:`~pneu_teleop.core.config.ReferenceConfig`
+        """
+        if self.device:
+            self.mapping.configure(self.values)
+        else:
+            self.reference = Reference(config)
+
+    def publish_window(self, k, stamp):
+        """
+        Publish the scripted window for sample k.
+
+        :param k: sample index of the window's first point
+        :param stamp: its stamp (ns)
+        """
+        set_stamp(self.message.header, stamp)
+        at_sample = self.reference.at_sample
+        for i, point in enumerate(self.message.points):
+            x1, x2, x3 = at_sample(k + i)
+            point.positions[0] = x1
+            point.velocities[0] = x2
+            point.accelerations[0] = x3
+        self.reference_pub.publish(self.message)
+        self.published_up_to = k
+
+    # scripted ---------------------------------------------------------------------------
+    def on_state(self, message):
+        """
+        Lockstep: publish the window for the next sample when x(t_k) arrives.
+
+        :param message: ``sensor_msgs/JointState`` from the plant
+        """
+        k = sample_index(stamp_ns(message.header.stamp), self.period_ns)
+        if k < 0:
+            self.counters['rejected_inputs'] += 1
+            return
+        if k == 0 or self.published_up_to < k:
+            self.publish_window(k, k * self.period_ns)
+        self.publish_window(k + 1, (k + 1) * self.period_ns)
+        self.loop.tick(self.monotonic())
+
+    def on_tick(self):
+        """Real time: publish the window one sample ahead (scripted) or the device point."""
+        if self.device:
+            self._device_tick()
+            return
+        now_ns = self.steady.now().nanoseconds
+        if self.started_ns is None:
+            if self.count_subscribers(TOPICS['reference']) < 1:
+                return
+            self.started_ns = now_ns
+            self.epoch_ns = self.get_clock().now().nanoseconds
+            self.publish_window(0, self.epoch_ns)
+        k = (now_ns - self.started_ns) // self.period_ns
+        skipped = max(0, k - self.published_up_to - 1) if self.published_up_to >= 0 else 0
+        self.publish_window(k + 1, self.epoch_ns + (k + 1) * self.period_ns)
+        self.loop.tick(now_ns * 1e-9, skipped=skipped)
+
+    # device -----------------------------------------------------------------------------
+    def on_device(self, message):
+        """
+        Take a master device sample.
+
+        :param message: ``sensor_msgs/JointState`` of the device
+        """
+        joint = self.values['device_joint']
+        try:
+            index = list(message.name).index(joint) if joint else 0
+            position = message.position[index]
+        except (ValueError, IndexError):
+            self.counters['rejected_inputs'] += 1
+            return
+        if not finite(position):
+            self.counters['rejected_inputs'] += 1
+            return
+        self.device_position = position
+        self.device_time = self.monotonic()
+
+    def _device_tick(self):
+        fresh = self.device_time is not None and \
+            self.monotonic() - self.device_time <= self.values['device_timeout']
+        if self.device_time is not None and not fresh:
+            self.counters['stale_events'] += 1
+        x1, x2, x3 = self.mapping.step(self.device_position if fresh else None)
+        point = self.message.points[0]
+        point.positions[0], point.velocities[0], point.accelerations[0] = x1, x2, x3
+        self.message.header.stamp = self.get_clock().now().to_msg()
+        self.reference_pub.publish(self.message)
+        self.loop.tick(self.monotonic())
+
+    # feedback ---------------------------------------------------------------------------
+    def on_feedback(self, message):
+        """
+        Receive the force to render; forward it to the device in device mode.
+
+        :param message: ``geometry_msgs/WrenchStamped``
+        """
+        force = message.wrench.force.x
+        if not finite(force):
+            self.counters['rejected_inputs'] += 1
+            return
+        self.feedback = force
+        self.counters['feedback_messages'] += 1
+        if self.device:
+            self.device_force_pub.publish(message)
+
+    def diagnostic_values(self):
+        """
+        Return the master's figures.
+
+        :returns: counters, loop statistics, the last feedback force
+        """
+        values = dict(self.counters)
+        values.update(self.loop.summary())
+        values.update(force_feedback_n=self.feedback, trajectory=self.values['trajectory'])
+        return values
+
+
+def _duration(nanoseconds):
+    seconds, nanos = divmod(int(nanoseconds), 1_000_000_000)
+    return DurationMessage(sec=seconds, nanosec=nanos)
+
+
+def main(args=None):
+    """Run the master reference node (``ros2 run pneu_teleop master_reference``)."""
+    return run_nodes([MasterReferenceNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

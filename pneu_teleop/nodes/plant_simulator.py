@@ -1,0 +1,228 @@
+"""
+The ``plant_simulator`` node: the delayed-pressure actuator (Eq. 1) and its force sensor.
+
+Sample 0 starts once ``wait_for_subscribers`` subscriptions to the state topic and a
+publisher on the command topic exist. For each sample k the node publishes x(t_k)
+(``/slave/joint_states``, effort = A u_applied) and the interaction force d
+(``/slave/force``), then integrates [t_k, t_{k+1}] under u_{k - D_k}, looked up by stamp in
+its delay line.
+
+- **Real time** (default): a 1 kHz timer on the steady clock. Stamps are the wall-clock
+  sample times ``t0 + k T``. If the timer falls behind, the missed samples are integrated
+  (not published) so simulated time keeps up with the wall clock, and counted as
+  ``ticks_skipped``. A command that has not arrived when it is due is replaced by the last
+  applied one (the pressure regulator holds its set-point) and counted as
+  ``missing_commands``.
+- **Lockstep** (``lockstep: true``): stamps are sim time k T. The node advances one sample
+  only when the command stamped t_k has arrived, and publishes ``/clock`` every
+  ``clock_every`` samples. A command awaited longer than ``lockstep_timeout`` is reported
+  (``lockstep_timeouts``) and the state is sent again (the controller answers a repeated
+  state with the same command).
+
+Commands that are malformed or non-finite are dropped and counted; they never reach the
+plant.
+"""
+
+from geometry_msgs.msg import WrenchStamped
+from pneu_teleop.core import parameters as P
+from pneu_teleop.core.config import plant_config
+from pneu_teleop.core.plant import DelayLine, Plant
+from pneu_teleop.nodes.common import (
+    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, set_stamp,
+    stamp_ns, TeleopNode, TOPICS)
+from rosgraph_msgs.msg import Clock as ClockMessage
+from sensor_msgs.msg import FluidPressure, JointState
+
+MAX_CATCH_UP = 100
+
+
+class PlantSimulatorNode(TeleopNode):
+    """
+    The simulated slave actuator.
+
+    :param kwargs: passed to :class:`rclpy.node.Node`
+    """
+
+    NODE = P.PLANT
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.lockstep = self.values['lockstep']
+        self.plant = Plant(self.config)
+        self.line = DelayLine(max(self.config.delay_steps, 1) + 64)
+        self.loop = LoopStats(self.period)
+        self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0)
+        self.k = 0
+        self.started = False
+        self.epoch_ns = 0
+        self.last_applied = 0.0
+        self.waiting_since = None
+        self.state = JointState(name=[JOINT], position=[0.0], velocity=[0.0], effort=[0.0])
+        self.force = WrenchStamped()
+        self.state_pub = self.create_publisher(JointState, TOPICS['state'], PUBLISH_QOS)
+        self.force_pub = self.create_publisher(WrenchStamped, TOPICS['force'], PUBLISH_QOS)
+        self.clock_pub = self.create_publisher(ClockMessage, '/clock', 10) \
+            if self.lockstep else None
+        self.create_subscription(FluidPressure, TOPICS['command'], self.on_command, CONTROL_QOS)
+        if self.lockstep:
+            self.create_timer(0.01, self.on_lockstep_watchdog, clock=self.steady)
+        else:
+            self.create_timer(self.period, self.on_tick, clock=self.steady)
+
+    def build(self, values):
+        """
+        Build the plant configuration.
+
+        :param values: the resolved parameters
+        :returns: a :class:`~pneu_teleop.core.config.PlantConfig`
+        """
+        return plant_config(values, 'parameters')
+
+    def apply(self, config):
+        """
+        Take new physical parameters; the state, tissue and delay sequence carry over.
+
+        :param config: the new :class:`~pneu_teleop.core.config.PlantConfig`
+        """
+        plant = Plant(config)
+        plant.x1, plant.x2 = self.plant.x1, self.plant.x2
+        plant.disturbance.punctured = self.plant.disturbance.punctured
+        plant.disturbance.deepest = self.plant.disturbance.deepest
+        plant.delays = self.plant.delays
+        self.plant = plant
+
+    def _peers_ready(self):
+        return (self.count_subscribers(TOPICS['state']) >= self.values['wait_for_subscribers']
+                and self.count_publishers(TOPICS['command']) >= 1)
+
+    def _stamp(self, k):
+        return self.epoch_ns + k * self.period_ns
+
+    def _publish_sample(self, applied):
+        k = self.k
+        stamp = self._stamp(k)
+        set_stamp(self.state.header, stamp)
+        self.state.position[0] = self.plant.x1
+        self.state.velocity[0] = self.plant.x2
+        self.state.effort[0] = self.config.piston_area * applied
+        self.state_pub.publish(self.state)
+        set_stamp(self.force.header, stamp)
+        self.force.wrench.force.x = self.plant.force(k)
+        self.force_pub.publish(self.force)
+
+    def _applied(self, k):
+        command = self.line.get(k - self.plant.delays.delay(k))
+        if command is None:
+            self.counters['missing_commands'] += 1
+            return self.last_applied
+        self.last_applied = command
+        return command
+
+    # real time --------------------------------------------------------------------------
+    def on_tick(self):
+        """Integrate the elapsed samples and publish the current one (real time)."""
+        now_ns = self.steady.now().nanoseconds
+        if not self.started:
+            if not self._peers_ready():
+                return
+            self.started = True
+            self.start_steady_ns = now_ns
+            self.epoch_ns = self.get_clock().now().nanoseconds
+            self.k = 0
+            self._publish_sample(0.0)
+            self.loop.tick(now_ns * 1e-9)
+            return
+        due = (now_ns - self.start_steady_ns) // self.period_ns
+        previous = self.k
+        skipped = 0
+        while self.k < due:
+            applied = self._applied(self.k)
+            self.plant.integrate(self.k, applied)
+            self.k += 1
+            if self.k < due:
+                skipped += 1
+            if due - self.k > MAX_CATCH_UP:
+                skipped += due - self.k
+                self.k = due
+        if self.k == previous:
+            return  # woke early: the sample is already published
+        self._publish_sample(self.last_applied)
+        self.loop.tick(now_ns * 1e-9, skipped=skipped)
+
+    # lockstep ---------------------------------------------------------------------------
+    def _lockstep_start(self):
+        self.started = True
+        self.k = 0
+        self._publish_clock()
+        self._publish_sample(0.0)
+        self.waiting_since = self.monotonic()
+
+    def _publish_clock(self):
+        message = ClockMessage()
+        message.clock.sec, message.clock.nanosec = divmod(self._stamp(self.k), 1_000_000_000)
+        self.clock_pub.publish(message)
+
+    def on_lockstep_watchdog(self):
+        """Start when the peers are there; re-send a state whose command is overdue."""
+        if not self.started:
+            if self._peers_ready():
+                self._lockstep_start()
+            return
+        if self.monotonic() - self.waiting_since > self.values['lockstep_timeout']:
+            self.counters['lockstep_timeouts'] += 1
+            self.get_logger().warning(
+                f'lockstep: no command for sample {self.k} after '
+                f'{self.values["lockstep_timeout"]:g} s; re-sending the state',
+                throttle_duration_sec=5.0)
+            self.waiting_since = self.monotonic()
+            self._publish_sample(self.last_applied)
+
+    # commands ---------------------------------------------------------------------------
+    def on_command(self, message):
+        """
+        Store u_k by its stamp; in lockstep, advance when it is the awaited one.
+
+        :param message: ``sensor_msgs/FluidPressure``
+        """
+        command = message.fluid_pressure
+        if not finite(command):
+            self.counters['rejected_inputs'] += 1
+            return
+        stamp = stamp_ns(message.header.stamp)
+        offset = stamp - self.epoch_ns
+        k = sample_index(offset, self.period_ns)
+        if not self.started or k < 0 or k > self.k or \
+                abs(offset - k * self.period_ns) > self.period_ns // 4:
+            self.counters['unmatched_commands'] += 1
+            return
+        self.line.put(k, command)
+        if self.lockstep and k == self.k:
+            started = self.monotonic()
+            applied = self._applied(k)
+            self.plant.integrate(k, applied)
+            self.k += 1
+            if self.k % self.values['clock_every'] == 0:
+                self._publish_clock()
+            self._publish_sample(applied)
+            self.waiting_since = self.monotonic()
+            self.loop.tick(self.waiting_since, duration=self.waiting_since - started)
+
+    def diagnostic_values(self):
+        """
+        Return the plant's figures.
+
+        :returns: counters, loop statistics and the sample index
+        """
+        values = dict(self.counters)
+        values.update(self.loop.summary())
+        values.update(sample=self.k, started=self.started, lockstep=self.lockstep)
+        return values
+
+
+def main(args=None):
+    """Run the plant simulator node (``ros2 run pneu_teleop plant_simulator``)."""
+    return run_nodes([PlantSimulatorNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
