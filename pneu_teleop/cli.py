@@ -317,8 +317,8 @@ def build_parser():
     run_parser.add_argument('--composed', action='store_true',
                             help='all nodes in one process (default: one process per node)')
     run_parser.add_argument('--duration', type=float, metavar='S',
-                            help='seconds to run (default: the scenario\'s duration)')
-    run_parser.add_argument('--logs', metavar='DIR', help='keep the nodes\' logs here')
+                            help="seconds to run (default: the scenario's duration)")
+    run_parser.add_argument('--logs', metavar='DIR', help="keep the nodes' logs here")
     run_parser.add_argument('--json', action='store_true', help='print JSON')
     run_parser.set_defaults(handler=cmd_run)
 

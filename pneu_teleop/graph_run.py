@@ -108,6 +108,7 @@ class Observer:
         self.commands = {}
         self.estimates = {}
         self.references = []
+        self.command_log = []
         self.diagnostics = {}
         self.feedback = 0
         node = self.node
@@ -127,6 +128,7 @@ class Observer:
 
     def _on_command(self, message):
         self.commands[stamp_ns(message.header.stamp)] = message.fluid_pressure
+        self.command_log.append((time.monotonic(), message.fluid_pressure))
 
     def _on_estimate(self, message):
         self.estimates[stamp_ns(message.header.stamp)] = message.wrench.force.x
@@ -152,7 +154,7 @@ def _number(text):
         return text
 
 
-def _start(command, log_path, env):
+def start_process(command, log_path, env):
     log = open(log_path, 'w', encoding='utf-8')
     try:
         return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -230,10 +232,10 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     processes = {}
     try:
         for name, module in groups.items():
-            processes[name] = _start([sys.executable, '-m', module] + ros_args,
-                                     work / f'{name}.log', env)
-        _wait(executor, processes, work, lambda: bool(observer.states), startup_timeout,
-              'the first state')
+            processes[name] = start_process([sys.executable, '-m', module] + ros_args,
+                                            work / f'{name}.log', env)
+        wait_for(executor, processes, work, lambda: bool(observer.states), startup_timeout,
+                 'the first state')
         first = min(observer.states)
         if lockstep:
             period_ns = round(scenario.sample_period * 1e9)
@@ -243,15 +245,15 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
                     progress(len(observer.commands), samples)
                 return bool(observer.commands) and \
                     max(observer.commands) >= (samples - 1) * period_ns
-            _wait(executor, processes, work, finished, startup_timeout + 20 * duration,
-                  f'{samples} lockstep samples')
+            wait_for(executor, processes, work, finished, startup_timeout + 20 * duration,
+                     f'{samples} lockstep samples')
         else:
             end = time.monotonic() + duration
-            _wait(executor, processes, work, lambda: time.monotonic() >= end, duration + 10.0,
-                  'the end of the run')
+            wait_for(executor, processes, work, lambda: time.monotonic() >= end,
+                     duration + 10.0, 'the end of the run')
         last_diagnostics = time.monotonic() + 1.2
-        _wait(executor, processes, work, lambda: time.monotonic() >= last_diagnostics, 5.0,
-              'diagnostics')
+        wait_for(executor, processes, work, lambda: time.monotonic() >= last_diagnostics,
+                 5.0, 'diagnostics')
     finally:
         codes = stop_processes(processes)
         executor.shutdown()
@@ -260,7 +262,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     return _assemble(scenario, observer, lockstep, samples, first, codes)
 
 
-def _wait(executor, processes, work, done, timeout, what):
+def wait_for(executor, processes, work, done, timeout, what):
     deadline = time.monotonic() + timeout
     while not done():
         for name, process in processes.items():

@@ -172,6 +172,10 @@ SHARED_PARAMS = (
     _p('lockstep', BOOL, False, '',
        'Deterministic sim-time run: the plant advances one sample only when the command for '
        'it has arrived, and owns /clock', read_only=True),
+    _p('lockstep_timeout', DOUBLE, 1.0, 's',
+       'Lockstep: wall-clock wait after which the plant re-sends a state whose command is '
+       'overdue, and the controller calls its inputs stale (sim time may pause on a loaded '
+       'machine, so the real-time timeouts do not apply)', **_POSITIVE),
     _p('executor', STRING, 'events', '',
        'rclpy executor of the process (events = rclpy.experimental.EventsExecutor)',
        choices=EXECUTORS, read_only=True),
@@ -263,9 +267,6 @@ PLANT_PARAMS = (
     _p('wait_for_subscribers', INTEGER, 1, '',
        'Subscriptions to the state topic required before sample 0 (the controller, plus the '
        'master in lockstep, plus recorders)', low=0, high=100, read_only=True),
-    _p('lockstep_timeout', DOUBLE, 0.5, 's',
-       'Lockstep: a command awaited longer than this (wall clock) is reported and the state '
-       're-sent', **_POSITIVE),
     _p('clock_every', INTEGER, 10, 'samples',
        'Lockstep: publish /clock every this many samples (a 1 kHz /clock costs every '
        'sim-time node CPU)', low=1, high=1000, read_only=True),

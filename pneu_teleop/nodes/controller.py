@@ -12,8 +12,9 @@ Safety (DESIGN, issue 3):
 - a malformed or non-finite state or reference is dropped and counted
   (``rejected_inputs``), never used;
 - a state older than ``state_timeout`` or a reference older than ``reference_timeout``
-  (wall clock, checked at 200 Hz), or a computed command that is not finite, latches a
-  fault: from then on every command is the safe command (``safe_mode: vent`` = 0 Pa,
+  (wall clock, checked at 200 Hz; ``lockstep_timeout`` for both in lockstep, where sim time
+  may legitimately pause), or a computed command that is not finite, latches a fault:
+  from then on every command is the safe command (``safe_mode: vent`` = 0 Pa,
   ``hold`` = the last valid command, both clipped to the limits), published on each state
   and at 200 Hz while no state arrives;
 - the fault shows on ``/diagnostics`` (ERROR) and stays until ``~/reset_fault``
@@ -190,14 +191,17 @@ class ControllerNode(TeleopNode):
 
     def _stale(self):
         now = self.monotonic()
-        if self.last_state_time is not None and \
-                now - self.last_state_time > self.values['state_timeout']:
+        state_timeout, reference_timeout = self.values['state_timeout'], \
+            self.values['reference_timeout']
+        if self.lockstep:
+            state_timeout = reference_timeout = self.values['lockstep_timeout']
+        if self.last_state_time is not None and now - self.last_state_time > state_timeout:
             return f'state stale for {now - self.last_state_time:.3f} s'
         if self.last_reference_time is not None and \
-                now - self.last_reference_time > self.values['reference_timeout']:
+                now - self.last_reference_time > reference_timeout:
             return f'reference stale for {now - self.last_reference_time:.3f} s'
         if self.pending_state is not None and self.last_reference_time is None and \
-                now - self.last_state_time > self.values['reference_timeout']:
+                now - self.last_state_time > reference_timeout:
             return 'no reference received'
         return ''
 

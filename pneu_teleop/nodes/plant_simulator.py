@@ -2,8 +2,9 @@
 The ``plant_simulator`` node: the delayed-pressure actuator (Eq. 1) and its force sensor.
 
 Sample 0 starts once ``wait_for_subscribers`` subscriptions to the state topic and a
-publisher on the command topic exist. For each sample k the node publishes x(t_k)
-(``/slave/joint_states``, effort = A u_applied) and the interaction force d
+publisher on the command topic exist (see below for the settling time). For each sample k
+the node publishes x(t_k) (``/slave/joint_states``, effort = A u_applied) and the
+interaction force d
 (``/slave/force``), then integrates [t_k, t_{k+1}] under u_{k - D_k}, looked up by stamp in
 its delay line.
 
@@ -15,9 +16,13 @@ its delay line.
   ``missing_commands``.
 - **Lockstep** (``lockstep: true``): stamps are sim time k T. The node advances one sample
   only when the command stamped t_k has arrived, and publishes ``/clock`` every
-  ``clock_every`` samples. A command awaited longer than ``lockstep_timeout`` is reported
-  (``lockstep_timeouts``) and the state is sent again (the controller answers a repeated
-  state with the same command).
+  ``clock_every`` samples. A command awaited longer than a quarter of ``lockstep_timeout``
+  is reported (``lockstep_timeouts``) and the state is sent again (the controller answers a
+  repeated state with the same command, and calls its inputs stale only after the whole
+  ``lockstep_timeout``).
+
+Sample 0 waits until the peers have been visible for 0.5 s: discovery shows an endpoint
+before the reliable data path to it is matched.
 
 Commands that are malformed or non-finite are dropped and counted; they never reach the
 plant.
@@ -34,6 +39,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
 
 MAX_CATCH_UP = 100
+PEER_SETTLE = 0.5
 
 
 class PlantSimulatorNode(TeleopNode):
@@ -57,6 +63,7 @@ class PlantSimulatorNode(TeleopNode):
         self.epoch_ns = 0
         self.last_applied = 0.0
         self.waiting_since = None
+        self.peers_since = None
         self.state = JointState(name=[JOINT], position=[0.0], velocity=[0.0], effort=[0.0])
         self.force = WrenchStamped()
         self.state_pub = self.create_publisher(JointState, TOPICS['state'], PUBLISH_QOS)
@@ -92,8 +99,21 @@ class PlantSimulatorNode(TeleopNode):
         self.plant = plant
 
     def _peers_ready(self):
-        return (self.count_subscribers(TOPICS['state']) >= self.values['wait_for_subscribers']
-                and self.count_publishers(TOPICS['command']) >= 1)
+        """
+        Tell whether the peers have been there for PEER_SETTLE seconds.
+
+        Discovery shows an endpoint before the reliable data path to it is matched, so a
+        sample published at once could be lost.
+        """
+        present = (self.count_subscribers(TOPICS['state']) >= self.values['wait_for_subscribers']
+                   and self.count_publishers(TOPICS['command']) >= 1)
+        now = self.monotonic()
+        if not present:
+            self.peers_since = None
+            return False
+        if self.peers_since is None:
+            self.peers_since = now
+        return now - self.peers_since >= PEER_SETTLE
 
     def _stamp(self, k):
         return self.epoch_ns + k * self.period_ns
@@ -168,12 +188,12 @@ class PlantSimulatorNode(TeleopNode):
             if self._peers_ready():
                 self._lockstep_start()
             return
-        if self.monotonic() - self.waiting_since > self.values['lockstep_timeout']:
+        resend_after = self.values['lockstep_timeout'] / 4.0
+        if self.monotonic() - self.waiting_since > resend_after:
             self.counters['lockstep_timeouts'] += 1
             self.get_logger().warning(
-                f'lockstep: no command for sample {self.k} after '
-                f'{self.values["lockstep_timeout"]:g} s; re-sending the state',
-                throttle_duration_sec=5.0)
+                f'lockstep: no command for sample {self.k} after {resend_after:g} s; '
+                f're-sending the state', throttle_duration_sec=5.0)
             self.waiting_since = self.monotonic()
             self._publish_sample(self.last_applied)
 

@@ -1,0 +1,178 @@
+"""
+Whole-graph tests over real DDS on loopback (private ROS_DOMAIN_ID, LOCALHOST discovery).
+
+- lockstep equals offline, bit for bit, for the eight paper scenarios and the robustness
+  one, with one process per node and composed;
+- real-time runs reach the offline stability verdicts, with metrics within tolerances;
+- a killed master or plant leaves the actuator at the safe pressure within the timeout, the
+  fault latched, reset only by the service.
+
+Every process a test starts is stopped by it (SIGINT, then SIGKILL and a shared-memory
+clean-up), and the test checks none is left.
+"""
+
+import os
+import pathlib
+import signal
+import sys
+import time
+
+import numpy as np
+from pneu_teleop.core.config import load_scenario, with_overrides
+from pneu_teleop.core.simulation import simulate
+from pneu_teleop.graph_run import (
+    MODULES, Observer, run_graph, start_process, stop_processes, wait_for,
+    write_parameter_file)
+import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
+from std_srvs.srv import Trigger
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PAPER = sorted((ROOT / 'config' / 'paper').glob('*.yaml'))
+
+# Real time against offline. The real-time graph differs from the offline loop by (a) the
+# start offset between the master's and the plant's sample clocks (each starts when its
+# peers are connected, so the reference may lead or lag by a few samples), (b) timer jitter:
+# a late tick makes the plant catch up with held commands, and (c) commands that miss their
+# sample and are replaced by the held one. On a 10 mm/s ramp one sample of slip is 0.01 mm,
+# so 10 samples of slip bound the RMSE and steady-state error difference by 0.1 mm; a step
+# response's times shift by at most the start offset, bounded here by 20 ms.
+RAMP_TOLERANCE_MM = 0.1
+STEP_TIME_TOLERANCE_S = 0.02
+
+
+def no_leftovers():
+    return not any('pneu_teleop.nodes' in _cmdline(pid) for pid in _pids())
+
+
+def _pids():
+    return [int(p) for p in os.listdir('/proc') if p.isdigit()]
+
+
+def _cmdline(pid):
+    try:
+        return pathlib.Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace')
+    except OSError:
+        return ''
+
+
+@pytest.mark.parametrize('composed', [False, True], ids=['processes', 'composed'])
+@pytest.mark.parametrize('path', PAPER, ids=lambda p: p.stem)
+def test_lockstep_equals_offline_bit_for_bit(tmp_path, path, composed):
+    scenario = load_scenario(path)
+    offline = simulate(scenario).trajectories
+    run = run_graph(scenario, lockstep=True, composed=composed, log_dir=tmp_path)
+    assert run.missing == {}
+    for name in ('x1', 'command', 'estimate', 'x1_ref'):
+        assert np.array_equal(getattr(run, name), getattr(offline, name)), name
+    assert all(code == 0 for code in run.exit_codes.values()), run.exit_codes
+    assert no_leftovers()
+
+
+@pytest.mark.parametrize('composed', [False, True], ids=['processes', 'composed'])
+def test_real_time_ramp_matches_offline_within_tolerance(tmp_path, composed):
+    scenario = load_scenario(ROOT / 'config' / 'paper' / 'adaptive_predictive_ramp.yaml')
+    offline = simulate(scenario).metrics
+    run = run_graph(scenario, composed=composed, log_dir=tmp_path)
+    assert run.metrics['stable'] is True
+    assert abs(run.metrics['rmse_mm'] - offline['rmse_mm']) < RAMP_TOLERANCE_MM
+    assert abs(run.metrics['steady_state_error_mm'] - offline['steady_state_error_mm']) < \
+        RAMP_TOLERANCE_MM
+    plant = run.timing['plant_simulator']
+    assert plant['rate_hz'] > 800  # the loop runs at 1 kHz (benchmark has the real figures)
+    assert no_leftovers()
+
+
+def test_real_time_step_and_unstable_verdicts(tmp_path):
+    step = load_scenario(ROOT / 'config' / 'paper' / 'adaptive_predictive_step.yaml')
+    offline = simulate(step).metrics
+    run = run_graph(step, composed=True, log_dir=tmp_path / 'step')
+    assert run.metrics['stable'] is True
+    assert run.metrics['steady_state_error_mm'] < 0.05
+    assert abs(run.metrics['rise_time_s'] - offline['rise_time_s']) < STEP_TIME_TOLERANCE_S
+    unstable = with_overrides(step, ['controller.mode=adaptive'])
+    assert simulate(unstable).metrics['stable'] is False
+    run = run_graph(unstable, composed=True, log_dir=tmp_path / 'unstable')
+    assert run.metrics['stable'] is False
+    assert no_leftovers()
+
+
+class LiveGraph:
+    """The four nodes as separate processes, in real time, with an observer."""
+
+    def __init__(self, tmp_path):
+        scenario = with_overrides(
+            load_scenario(ROOT / 'config' / 'teleop.yaml'),
+            ['controller.state_timeout=0.05', 'controller.reference_timeout=0.05'])
+        params = tmp_path / 'scenario.yaml'
+        write_parameter_file(scenario, params, {'wait_for_subscribers': 2})
+        self.work = tmp_path
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.observer = Observer(self.context)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.observer.node)
+        self.processes = {}
+        for name, module in MODULES.items():
+            self.processes[name] = start_process(
+                [sys.executable, '-m', module, '--ros-args', '--params-file', str(params)],
+                tmp_path / f'{name}.log', dict(os.environ))
+        self.wait(lambda: len(self.observer.states) > 500, 60.0, 'the graph running')
+
+    def wait(self, done, timeout, what):
+        wait_for(self.executor, {}, self.work, done, timeout, what)
+
+    def kill(self, name):
+        process = self.processes.pop(name)
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+        return time.monotonic()
+
+    def reset(self):
+        client = self.observer.node.create_client(Trigger, '/controller/reset_fault')
+        assert client.wait_for_service(timeout_sec=5.0)
+        future = client.call_async(Trigger.Request())
+        self.wait(future.done, 5.0, 'the reset service')
+        return future.result()
+
+    def close(self):
+        stop_processes(self.processes)
+        self.executor.shutdown()
+        self.observer.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def controller_fault(graph):
+    return graph.observer.diagnostics.get('controller', {}).get('fault', 'none')
+
+
+def first_safe_command_after(log, start):
+    for arrived, value in log:
+        if arrived >= start and value == 0.0:
+            return arrived
+    return None
+
+
+@pytest.mark.parametrize('victim', ['master_reference', 'plant_simulator'])
+def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victim):
+    graph = LiveGraph(tmp_path)
+    try:
+        assert graph.observer.command_log[-1][1] != 0.0  # insertion under way
+        killed = graph.kill(victim)
+        graph.wait(lambda: first_safe_command_after(graph.observer.command_log, killed), 2.0,
+                   'the safe command')
+        reaction = first_safe_command_after(graph.observer.command_log, killed) - killed
+        # timeout 50 ms + watchdog period 5 ms + delivery
+        assert reaction < 0.05 + 0.005 + 0.05, reaction
+        graph.wait(lambda: controller_fault(graph) != 'none', 3.0, 'the fault on /diagnostics')
+        time.sleep(0.2)
+        values = [value for arrived, value in graph.observer.command_log
+                  if arrived > killed + 0.15]
+        assert values and all(value == 0.0 for value in values)  # stays safe: latched
+        refused = graph.reset()
+        assert not refused.success and 'not fresh' in refused.message
+    finally:
+        graph.close()
+    assert no_leftovers()

@@ -1,0 +1,303 @@
+"""
+In-process node tests.
+
+A private rclpy Context, parameter overrides, the real parameter services (what
+``ros2 param`` calls), and the controller's input handling and fault logic.
+"""
+
+import math
+import pathlib
+import subprocess
+import sys
+import threading
+import time
+
+from geometry_msgs.msg import WrenchStamped
+from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.nodes.common import set_stamp, TOPICS
+from pneu_teleop.nodes.controller import ControllerNode
+from pneu_teleop.nodes.force_reflector import ForceReflectorNode
+from pneu_teleop.nodes.plant_simulator import PlantSimulatorNode
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import FluidPressure, JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+pytestmark = pytest.mark.ros
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+T_NS = 1_000_000
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+class Spinner:
+    """Spin nodes in a background thread for service calls."""
+
+    def __init__(self, context, *nodes):
+        self.executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def call(self, client, request, timeout=5.0):
+        assert client.wait_for_service(timeout_sec=timeout)
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            assert time.monotonic() < deadline, 'service call timed out'
+            time.sleep(0.005)
+        return future.result()
+
+    def stop(self):
+        self.executor.shutdown()
+        self.thread.join(timeout=5.0)
+
+
+def overrides(**values):
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+def state(k, x1=0.0, x2=0.0, name='insertion'):
+    message = JointState(name=[name], position=[x1], velocity=[x2], effort=[0.0])
+    set_stamp(message.header, k * T_NS)
+    return message
+
+
+def reference(k, points=21, x1=0.01):
+    message = JointTrajectory(joint_names=['insertion'])
+    set_stamp(message.header, k * T_NS)
+    message.points = [JointTrajectoryPoint(positions=[x1], velocities=[0.0],
+                                           accelerations=[0.0]) for _ in range(points)]
+    return message
+
+
+def test_parameters_are_declared_from_the_table(context):
+    node = ControllerNode(context=context)
+    try:
+        c2 = node.describe_parameter('c2')
+        assert c2.type == ParameterType.PARAMETER_DOUBLE
+        assert '[1/s]' in c2.description and c2.floating_point_range[0].from_value == 0.0
+        assert node.describe_parameter('sample_period').read_only
+        assert node.describe_parameter('mode').additional_constraints.startswith('one of:')
+        assert node.get_parameter('delay_steps').value == 20
+    finally:
+        node.destroy_node()
+
+
+def test_param_services_set_get_describe_reject(context):
+    node = ControllerNode(context=context)
+    client = rclpy.create_node('param_client', context=context)
+    spinner = Spinner(context, node, client)
+    try:
+        set_client = client.create_client(SetParameters, '/controller/set_parameters')
+        get_client = client.create_client(GetParameters, '/controller/get_parameters')
+        describe_client = client.create_client(DescribeParameters,
+                                               '/controller/describe_parameters')
+
+        def set_one(name, value):
+            parameter = Parameter(name, value=value).to_parameter_msg()
+            request = SetParameters.Request(parameters=[parameter])
+            return spinner.call(set_client, request).results[0]
+
+        assert set_one('c1', 15.0).successful
+        got = spinner.call(get_client, GetParameters.Request(names=['c1'])).values[0]
+        assert got.double_value == 15.0
+        assert node.config.c1 == 15.0
+        described = spinner.call(describe_client,
+                                 DescribeParameters.Request(names=['c3'])).descriptors[0]
+        assert 'adaptation' in described.description
+        rejected = set_one('c2', 1200.0)
+        assert not rejected.successful and 'c2 T < 1' in rejected.reason
+        both = set_one('c3', 970.0)
+        assert not both.successful and '(c2 + c3) T < 1' in both.reason
+        assert not set_one('c1', math.nan).successful  # rclpy's range check or ours
+        assert 'must be finite' in set_one('c1', math.inf).reason
+        assert not set_one('c1', 15).successful  # an integer for a double
+        assert 'is not one of' in set_one('mode', 'fuzzy').reason
+        read_only = set_one('sample_period', 0.002)
+        assert not read_only.successful and 'read-only' in read_only.reason
+        assert set_one('use_sim_time', False).successful  # not ours: never rejected
+        assert node.config.c2 == 40.0  # nothing rejected was applied
+    finally:
+        spinner.stop()
+        client.destroy_node()
+        node.destroy_node()
+
+
+def test_bad_start_up_values_fail_fast(context):
+    with pytest.raises(ConfigError, match='c2 T < 1'):
+        ControllerNode(context=context, parameter_overrides=overrides(c2=2000.0))
+    with pytest.raises(ConfigError, match='controller.c1'):
+        ControllerNode(context=context, parameter_overrides=overrides(c1=25))
+
+
+def test_bad_params_file_exits_non_zero_with_one_line(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('controller:\n  ros__parameters:\n    c2: 2000.0\n')
+    result = subprocess.run(
+        [sys.executable, '-m', 'pneu_teleop.nodes.controller', '--ros-args', '--params-file',
+         str(bad)], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert result.returncode == 1
+    errors = [line for line in result.stderr.splitlines() if 'pneu_teleop: error' in line]
+    assert len(errors) == 1 and 'c2 T < 1' in errors[0]
+
+
+def test_controller_answers_a_state_with_the_paired_window(context):
+    node = ControllerNode(context=context, parameter_overrides=overrides(
+        mode='baseline', delay_steps=0, known_disturbance=0.0))
+    try:
+        node.on_reference(reference(0, points=1))
+        node.on_state(state(0))
+        stamp, command, _ = node.last_answer
+        # Eq. 9 at rest with x1D = 10 mm: u = 40 * 25 * 0.01 = 10
+        assert stamp == 0 and command == pytest.approx(10.0)
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('bad', [
+    state(1, x1=math.nan), state(1, x2=math.inf), state(1, name='other'),
+    JointState(name=['insertion'], position=[], velocity=[])])
+def test_malformed_or_non_finite_states_are_dropped_and_counted(context, bad):
+    node = ControllerNode(context=context)
+    try:
+        node.on_reference(reference(1))
+        node.on_state(bad)
+        assert node.counters['rejected_inputs'] == 1
+        assert node.last_answer is None
+    finally:
+        node.destroy_node()
+
+
+def test_malformed_references_are_dropped(context):
+    node = ControllerNode(context=context)
+    try:
+        node.on_reference(reference(0, points=0))
+        nan_window = reference(0)
+        nan_window.points[3].positions = [math.nan]
+        node.on_reference(nan_window)
+        wrong = reference(0)
+        wrong.joint_names = ['elbow']
+        node.on_reference(wrong)
+        assert node.counters['rejected_inputs'] == 3
+        assert node.references.newest() is None
+    finally:
+        node.destroy_node()
+
+
+def test_commands_stay_within_the_limits(context):
+    node = ControllerNode(context=context, parameter_overrides=overrides(
+        pressure_min=-1.0, pressure_max=2.0))
+    try:
+        for k in range(30):
+            node.on_reference(reference(k, x1=0.05))
+            node.on_state(state(k))
+            assert -1.0 <= node.last_answer[1] <= 2.0
+    finally:
+        node.destroy_node()
+
+
+def test_live_mode_switch_is_bumpless(context):
+    node = ControllerNode(context=context, parameter_overrides=overrides(mode='baseline'))
+    try:
+        for k in range(50):
+            node.on_reference(reference(k))
+            node.on_state(state(k, x1=0.002))
+        before = node.last_answer[1]
+        assert node.set_parameters([Parameter('mode', value='adaptive')])[0].successful
+        node.on_reference(reference(50))
+        node.on_state(state(50, x1=0.002))
+        assert node.controller.config.mode == 'adaptive'
+        assert node.last_answer[1] == pytest.approx(before, abs=1e-9)
+    finally:
+        node.destroy_node()
+
+
+def test_stale_input_latches_a_fault_until_reset(context):
+    node = ControllerNode(context=context, parameter_overrides=overrides(
+        state_timeout=0.02, reference_timeout=0.02, safe_mode='vent'))
+    client = rclpy.create_node('reset_client', context=context)
+    spinner = Spinner(context, node, client)
+    try:
+        reset = client.create_client(Trigger, '/controller/reset_fault')
+        node.on_reference(reference(0))
+        node.on_state(state(0))
+        assert node.last_answer[1] != 0.0
+        time.sleep(0.1)  # inputs go stale; the 200 Hz watchdog latches the fault
+        assert node.fault
+        refused = spinner.call(reset, Trigger.Request())
+        assert not refused.success and 'not fresh' in refused.message
+        node.on_reference(reference(1))
+        node.on_state(state(1))
+        assert node.last_answer[1] == 0.0  # vent while the fault is latched
+        accepted = spinner.call(reset, Trigger.Request())
+        assert accepted.success and not node.fault
+        node.on_reference(reference(2))
+        node.on_state(state(2))
+        assert node.last_answer[1] != 0.0
+    finally:
+        spinner.stop()
+        client.destroy_node()
+        node.destroy_node()
+
+
+def test_hold_mode_keeps_the_last_valid_command(context):
+    node = ControllerNode(context=context, parameter_overrides=overrides(safe_mode='hold'))
+    try:
+        node.on_reference(reference(0))
+        node.on_state(state(0))
+        last = node.last_answer[1]
+        node.latch_fault('test')
+        assert node.safe_command() == last
+    finally:
+        node.destroy_node()
+
+
+def test_plant_drops_non_finite_commands(context):
+    node = PlantSimulatorNode(context=context)
+    try:
+        message = FluidPressure(fluid_pressure=math.nan)
+        node.on_command(message)
+        assert node.counters['rejected_inputs'] == 1
+    finally:
+        node.destroy_node()
+
+
+def test_reflector_scales_limits_and_fades(context):
+    node = ForceReflectorNode(context=context, parameter_overrides=overrides(
+        force_scale=2.0, force_limit=1.0, cutoff_frequency=1000.0, rate_limit=1e6,
+        timeout=0.02))
+    try:
+        sample = WrenchStamped()
+        sample.wrench.force.x = 3.0
+        for _ in range(50):
+            node.on_sensor(sample)
+        assert node.reflector.output == pytest.approx(1.0)  # 2 * 3 N, saturated at 1 N
+        sample.wrench.force.x = math.nan
+        node.on_sensor(sample)
+        assert node.counters['rejected_inputs'] == 1
+        node.last_input_time -= 1.0  # stale
+        for _ in range(200):
+            node.on_watchdog()
+        assert abs(node.reflector.output) < 1e-6 and node.fading
+    finally:
+        node.destroy_node()
+
+
+def test_topic_names_are_the_contract():
+    assert TOPICS == {
+        'reference': '/master/reference', 'state': '/slave/joint_states',
+        'command': '/slave/pressure_command', 'force': '/slave/force',
+        'estimate': '/controller/disturbance_estimate', 'feedback': '/master/force_feedback'}
