@@ -28,6 +28,7 @@ import numpy as np
 from pneu_teleop.core.metrics import compute_metrics
 from pneu_teleop.core.parameters import NODES, SHARED
 from pneu_teleop.nodes.common import RECORD_QOS, stamp_ns, TOPICS
+from pneu_teleop.nodes.wire import WindowCodec
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
@@ -112,15 +113,44 @@ class Observer:
         self.diagnostics = {}
         self.feedback = 0
         node = self.node
-        node.create_subscription(JointState, TOPICS['state'], self._on_state, RECORD_QOS)
+        self.state_subscription = None
+        self.ready_since = None
         node.create_subscription(FluidPressure, TOPICS['command'], self._on_command, RECORD_QOS)
         node.create_subscription(WrenchStamped, TOPICS['estimate'], self._on_estimate,
                                  RECORD_QOS)
+        self.codec = WindowCodec(1, 1)
         node.create_subscription(JointTrajectory, TOPICS['reference'], self._on_reference,
-                                 RECORD_QOS)
+                                 RECORD_QOS, raw=True)
         node.create_subscription(WrenchStamped, TOPICS['feedback'], self._on_feedback,
                                  RECORD_QOS)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+
+    RECORDED = ('command', 'estimate', 'reference', 'feedback')
+    SETTLE = 0.3
+
+    def poll_ready(self):
+        """
+        Subscribe to the state once every other recorded publisher is discovered.
+
+        The plant starts when its state has enough subscribers, this one included; holding
+        this subscription back until the observer sees the controller's, master's and
+        reflector's publishers (plus a settling time for matching) means no sample is
+        published before the observer can receive it. Discovery between two processes can
+        otherwise lag by one announcement period (about 3 s here).
+
+        :returns: True once subscribed
+        """
+        if self.state_subscription is not None:
+            return True
+        if all(self.node.count_publishers(TOPICS[name]) >= 1 for name in self.RECORDED):
+            now = time.monotonic()
+            self.ready_since = self.ready_since or now
+            if now - self.ready_since >= self.SETTLE:
+                self.state_subscription = self.node.create_subscription(
+                    JointState, TOPICS['state'], self._on_state, RECORD_QOS)
+        else:
+            self.ready_since = None
+        return False
 
     def _on_state(self, message):
         self.states[stamp_ns(message.header.stamp)] = (message.position[0],
@@ -133,9 +163,10 @@ class Observer:
     def _on_estimate(self, message):
         self.estimates[stamp_ns(message.header.stamp)] = message.wrench.force.x
 
-    def _on_reference(self, message):
-        self.references.append((stamp_ns(message.header.stamp),
-                                [p.positions[0] for p in message.points]))
+    def _on_reference(self, data):
+        decoded = self.codec.decode(data)
+        if decoded is not None:
+            self.references.append((decoded[0], list(decoded[1])))
 
     def _on_feedback(self, message):
         self.feedback += 1
@@ -234,8 +265,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         for name, module in groups.items():
             processes[name] = start_process([sys.executable, '-m', module] + ros_args,
                                             work / f'{name}.log', env)
-        wait_for(executor, processes, work, lambda: bool(observer.states), startup_timeout,
-                 'the first state')
+        wait_for(executor, processes, work, lambda: observer.poll_ready() and observer.states,
+                 startup_timeout, 'the first state')
         first = min(observer.states)
         if lockstep:
             period_ns = round(scenario.sample_period * 1e9)

@@ -119,7 +119,8 @@ class LiveGraph:
             self.processes[name] = start_process(
                 [sys.executable, '-m', module, '--ros-args', '--params-file', str(params)],
                 tmp_path / f'{name}.log', dict(os.environ))
-        self.wait(lambda: len(self.observer.states) > 500, 60.0, 'the graph running')
+        self.wait(lambda: self.observer.poll_ready() and len(self.observer.states) > 500, 60.0,
+                  'the graph running')
 
     def wait(self, done, timeout, what):
         wait_for(self.executor, {}, self.work, done, timeout, what)

@@ -10,7 +10,7 @@ index is negative), held constant over the sample, where ``D_k`` is ``delay_step
 
 import numpy as np
 
-from pneu_teleop.core.disturbance import Disturbance, DisturbanceArray
+from pneu_teleop.core.disturbance import Disturbance, DisturbanceArray, square_sign
 
 
 class DelaySchedule:
@@ -167,6 +167,15 @@ class Plant:
             offset, stiffness, force_damping = dist.offset, dist.stiffness, dist.damping
             for _ in range(self.substeps):
                 d = offset + stiffness * x1 + force_damping * x2
+                x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
+        elif dist.layer_count == 0:
+            # the same operations as Disturbance.force, inlined (no tissue layers)
+            offset, stiffness, force_damping = dist.offset, dist.stiffness, dist.damping
+            amplitude, frequency = dist.square_amplitude, dist.square_frequency
+            start = k * config.sample_period
+            for j in range(self.substeps):
+                d = offset + stiffness * x1 + force_damping * x2 + \
+                    amplitude * square_sign(start + j * h, frequency)
                 x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
         else:
             start = k * config.sample_period

@@ -120,7 +120,7 @@ def finite(*values):
     :param values: floats
     :returns: True when all are finite
     """
-    return all(math.isfinite(value) for value in values)
+    return all(map(math.isfinite, values))
 
 
 class LoopStats:

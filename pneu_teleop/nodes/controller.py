@@ -29,6 +29,7 @@ from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import controller_config
 from pneu_teleop.core.controllers import Controller
+from pneu_teleop.nodes.wire import WindowCodec
 from pneu_teleop.nodes.common import (
     CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, set_stamp, stamp_ns,
     StampedBuffer, TeleopNode, TOPICS)
@@ -66,8 +67,10 @@ class ControllerNode(TeleopNode):
         self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], PUBLISH_QOS)
         self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], PUBLISH_QOS)
         self.create_subscription(JointState, TOPICS['state'], self.on_state, CONTROL_QOS)
-        self.create_subscription(JointTrajectory, TOPICS['reference'], self.on_reference,
-                                 CONTROL_QOS)
+        # raw: decoded by WindowCodec, ten times faster than rclpy message objects
+        self.codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
+        self.create_subscription(JointTrajectory, TOPICS['reference'], self.on_reference_bytes,
+                                 CONTROL_QOS, raw=True)
         self.create_service(Trigger, '~/reset_fault', self.on_reset)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
 
@@ -108,6 +111,18 @@ class ControllerNode(TeleopNode):
         self.pending_state = (stamp, state[0], state[1])
         self._try_compute()
 
+    def on_reference_bytes(self, data):
+        """
+        Store a serialized reference window under its stamp.
+
+        :param data: CDR bytes of a ``trajectory_msgs/JointTrajectory``
+        """
+        decoded = self.codec.decode(data)
+        if decoded is None:
+            self.counters['rejected_inputs'] += 1
+            return
+        self._store_window(decoded[0], decoded[1:])
+
     def on_reference(self, message):
         """
         Store a reference window under its stamp.
@@ -118,8 +133,14 @@ class ControllerNode(TeleopNode):
         if window is None:
             self.counters['rejected_inputs'] += 1
             return
+        self._store_window(stamp_ns(message.header.stamp), window)
+
+    def _store_window(self, stamp, window):
+        if not finite(*window[0], *window[1], *window[2]):
+            self.counters['rejected_inputs'] += 1
+            return
         self.last_reference_time = self.monotonic()
-        self.references.put(stamp_ns(message.header.stamp), window)
+        self.references.put(stamp, window)
         if self.pending_state is not None:
             self._try_compute()
 

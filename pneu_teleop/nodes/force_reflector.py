@@ -40,9 +40,8 @@ class ForceReflectorNode(TeleopNode):
         self.output = WrenchStamped()
         self.feedback_pub = self.create_publisher(WrenchStamped, TOPICS['feedback'],
                                                   PUBLISH_QOS)
-        self.create_subscription(WrenchStamped, TOPICS['force'], self.on_sensor, CONTROL_QOS)
-        self.create_subscription(WrenchStamped, TOPICS['estimate'], self.on_estimate,
-                                 CONTROL_QOS)
+        self.input = None
+        self._subscribe(self.config.source)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
 
     def build(self, values):
@@ -55,12 +54,25 @@ class ForceReflectorNode(TeleopNode):
         names = ReflectorConfig.__dataclass_fields__
         return ReflectorConfig(**{name: values[name] for name in names})
 
+    def _subscribe(self, source):
+        # only the selected source: deserialising both topics would double the cost
+        if self.input is not None:
+            self.destroy_subscription(self.input)
+        if source == 'sensor':
+            self.input = self.create_subscription(WrenchStamped, TOPICS['force'],
+                                                  self.on_sensor, CONTROL_QOS)
+        else:
+            self.input = self.create_subscription(WrenchStamped, TOPICS['estimate'],
+                                                  self.on_estimate, CONTROL_QOS)
+
     def apply(self, config):
         """
-        Take new settings; the filter state carries over.
+        Take new settings; the filter state carries over, a new source is subscribed.
 
         :param config: the new configuration
         """
+        if config.source != self.reflector.config.source:
+            self._subscribe(config.source)
         self.reflector.configure(config)
 
     def on_sensor(self, message):

@@ -27,6 +27,7 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
+from pneu_teleop.nodes.wire import WindowCodec
 from pneu_teleop.nodes.common import (
     CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, set_stamp,
     stamp_ns, TeleopNode, TOPICS)
@@ -59,6 +60,7 @@ class MasterReferenceNode(TeleopNode):
             JointTrajectoryPoint(positions=[0.0], velocities=[0.0], accelerations=[0.0],
                                  time_from_start=_duration(i * self.period_ns))
             for i in range(points)]
+        self.codec = WindowCodec(points, self.period_ns)
         self.reference_pub = self.create_publisher(JointTrajectory, TOPICS['reference'],
                                                    PUBLISH_QOS)
         self.create_subscription(WrenchStamped, TOPICS['feedback'], self.on_feedback,
@@ -103,14 +105,10 @@ class MasterReferenceNode(TeleopNode):
         :param k: sample index of the window's first point
         :param stamp: its stamp (ns)
         """
-        set_stamp(self.message.header, stamp)
         at_sample = self.reference.at_sample
-        for i, point in enumerate(self.message.points):
-            x1, x2, x3 = at_sample(k + i)
-            point.positions[0] = x1
-            point.velocities[0] = x2
-            point.accelerations[0] = x3
-        self.reference_pub.publish(self.message)
+        points = [at_sample(k + i) for i in range(self.codec.points)]
+        self.reference_pub.publish(self.codec.encode(
+            stamp, [p[0] for p in points], [p[1] for p in points], [p[2] for p in points]))
         self.published_up_to = k
 
     # scripted ---------------------------------------------------------------------------

@@ -1,0 +1,160 @@
+"""
+Fast CDR encoding and decoding of the reference window (``trajectory_msgs/JointTrajectory``).
+
+A 21-point window costs about 0.1 ms to build and as much to read as rclpy message objects
+(one Python object per point, per array, per duration), twice the rest of the loop. The
+window the master publishes always has the same layout (joint ``insertion``, one position,
+velocity and acceleration per point, no effort), so its CDR bytes are packed and unpacked
+with one precomputed :class:`struct.Struct`. The bytes are the standard little-endian XCDR1
+serialisation (checked against ``rclpy.serialization`` in the tests), so every other
+subscriber sees an ordinary message. A window of any other layout is decoded by rclpy.
+"""
+
+import struct
+
+from pneu_teleop.nodes.common import JOINT
+from rclpy.serialization import deserialize_message
+from trajectory_msgs.msg import JointTrajectory
+
+_ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
+
+
+class _Layout:
+    """Build a struct format, tracking CDR alignment (relative to the payload start)."""
+
+    def __init__(self):
+        self.format = ['<']
+        self.offset = 0
+
+    def align(self, size):
+        padding = (-self.offset) % size
+        if padding:
+            self.format.append(f'{padding}x')
+            self.offset += padding
+
+    def add(self, code, size, count=1):
+        self.align(size)
+        self.format.append(f'{count}{code}' if count != 1 else code)
+        self.offset += size * count
+
+    def raw(self, count):
+        self.format.append(f'{count}s')
+        self.offset += count
+
+    def build(self):
+        return struct.Struct(''.join(self.format))
+
+
+def _window_struct(points):
+    layout = _Layout()
+    layout.add('i', 4)  # header.stamp.sec
+    layout.add('I', 4)  # header.stamp.nanosec
+    layout.add('I', 4)  # frame_id length (with its terminating zero)
+    layout.raw(1)       # empty frame_id: '\0'
+    layout.add('I', 4)  # joint_names count
+    layout.add('I', 4)  # name length
+    layout.raw(len(JOINT) + 1)
+    layout.add('I', 4)  # points count
+    for _ in range(points):
+        for _array in range(3):  # positions, velocities, accelerations: one double each
+            layout.add('I', 4)
+            layout.add('d', 8)
+        layout.add('I', 4)  # effort: empty
+        layout.add('i', 4)  # time_from_start.sec
+        layout.add('I', 4)  # time_from_start.nanosec
+    return layout.build()
+
+
+def _all(values, expected):
+    return values.count(expected) == len(values)
+
+
+class WindowCodec:
+    """
+    Encode and decode reference windows.
+
+    :param points: points per window this side encodes (preview_steps + 1)
+    :param period_ns: T in nanoseconds (``time_from_start = i T``)
+    """
+
+    # offset of the points count in a window of joint 'insertion' with an empty frame_id
+    _COUNT_OFFSET = 4 + 36
+
+    def __init__(self, points, period_ns):
+        self.points = points
+        self.struct = _window_struct(points)
+        self._structs = {points: self.struct}
+        self._name = JOINT.encode() + b'\0'
+        self._offsets = [divmod(i * period_ns, 1_000_000_000) for i in range(points)]
+        self._values = [0] * (8 + 9 * points)
+
+    def encode(self, stamp_ns, x1, x2, x3):
+        """
+        Serialise a window of :attr:`points` points.
+
+        :param stamp_ns: the stamp of its first point (ns)
+        :param x1: x1D per point
+        :param x2: x2D per point
+        :param x3: x3D per point
+        :returns: the CDR bytes, publishable as a serialized ``JointTrajectory``
+        """
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        values = self._values
+        values[0:8] = (sec, nanosec, 1, b'\0', 1, len(self._name), self._name, self.points)
+        index = 8
+        for i in range(self.points):
+            offset_sec, offset_nanosec = self._offsets[i]
+            values[index:index + 9] = (1, x1[i], 1, x2[i], 1, x3[i], 0, offset_sec,
+                                       offset_nanosec)
+            index += 9
+        return _ENCAPSULATION + self.struct.pack(*values)
+
+    def decode(self, data):
+        """
+        Deserialise a window.
+
+        :param data: CDR bytes of a ``JointTrajectory``
+        :returns: (stamp ns, x1D, x2D, x3D) with one value per point, or ``None`` when it
+            cannot be read as a window (no points, a point without a position, another joint)
+        """
+        fast = self._decode_fixed(data)
+        return fast if fast is not None else self._decode_any(data)
+
+    def _decode_fixed(self, data):
+        if len(data) < self._COUNT_OFFSET + 4 or data[:4] != _ENCAPSULATION:
+            return None
+        count = int.from_bytes(data[self._COUNT_OFFSET:self._COUNT_OFFSET + 4], 'little')
+        if not 0 < count <= 100_000:
+            return None
+        layout = self._structs.get(count)
+        if layout is None:
+            layout = self._structs[count] = _window_struct(count)
+        # DDS may deliver trailing alignment padding: a longer buffer is fine
+        if len(data) < 4 + layout.size:
+            return None
+        fields = layout.unpack_from(data, 4)
+        if fields[2] == 1 and fields[4] == 1 and fields[6] == self._name and \
+                _all(fields[8::9], 1) and _all(fields[10::9], 1) and \
+                _all(fields[12::9], 1) and _all(fields[14::9], 0):
+            return (fields[0] * 1_000_000_000 + fields[1],
+                    fields[9::9], fields[11::9], fields[13::9])
+        return None
+
+    @staticmethod
+    def _decode_any(data):
+        try:
+            message = deserialize_message(data, JointTrajectory)
+        except (RuntimeError, ValueError, TypeError):
+            return None  # not a JointTrajectory: the caller counts it as rejected
+        names = list(message.joint_names)
+        if (names and names != [JOINT]) or not message.points:
+            return None
+        x1, x2, x3 = [], [], []
+        for point in message.points:
+            if len(point.positions) < 1:
+                return None
+            x1.append(point.positions[0])
+            x2.append(point.velocities[0] if len(point.velocities) else 0.0)
+            x3.append(point.accelerations[0] if len(point.accelerations) else 0.0)
+        stamp = message.header.stamp
+        return stamp.sec * 1_000_000_000 + stamp.nanosec, x1, x2, x3
