@@ -24,6 +24,8 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	touch $(STAMP)
 
 demo: venv
+	mkdir -p $(DEMO_OUT)
+	$(VENV)/bin/pneu-teleop run config/paper/adaptive_predictive_ramp.yaml --plot $(DEMO_OUT)/graph_run.png --logs $(DEMO_OUT)/logs
 	$(VENV)/bin/pneu-teleop paper --out $(DEMO_OUT)
 
 test: venv

@@ -228,11 +228,16 @@ def cmd_run(args, out):
         raise CommandError(str(error)) from None
     timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
               for node, figures in sorted(run.timing.items())}
+    if args.plot:
+        from pneu_teleop.plotting import plot_run
+        plot_run(run.trajectories(), args.plot,
+                 title=f'{args.file}: ROS 2 graph, {time_base}, {layout}')
     if args.json:
         json.dump({'scenario': str(args.file), 'overrides': list(args.set),
                    'lockstep': args.lockstep, 'composed': args.composed,
                    'metrics': metrics_json(run.metrics), 'timing': timing,
                    'samples': int(run.x1.size), 'missing_samples': run.missing,
+                   'lockstep_speed': run.speed, 'cpu_percent': run.cpu_percent,
                    'exit_codes': run.exit_codes}, out, indent=2)
         out.write('\n')
         return 0
@@ -245,6 +250,12 @@ def cmd_run(args, out):
         cells = ' '.join(f'{format_metric(_as_float(figures.get(key)), 3):>16s}'
                          for key in TIMING_KEYS)
         out.write(f'  {node:18s} {cells}\n')
+    if run.speed is not None:
+        out.write(f'lockstep speed: {run.speed:.2f} simulated s per wall-clock s\n')
+    cpu = ', '.join(f'{name} {value:.0f} %' for name, value in sorted(run.cpu_percent.items()))
+    out.write(f'CPU (of one core): {cpu}\n')
+    if args.plot:
+        out.write(f'plot: {args.plot}\n')
     return 0
 
 
@@ -319,6 +330,7 @@ def build_parser():
     run_parser.add_argument('--duration', type=float, metavar='S',
                             help="seconds to run (default: the scenario's duration)")
     run_parser.add_argument('--logs', metavar='DIR', help="keep the nodes' logs here")
+    run_parser.add_argument('--plot', metavar='PNG', help='write a figure of the run')
     run_parser.add_argument('--json', action='store_true', help='print JSON')
     run_parser.set_defaults(handler=cmd_run)
 

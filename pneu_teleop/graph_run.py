@@ -27,6 +27,7 @@ from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from pneu_teleop.core.metrics import compute_metrics
 from pneu_teleop.core.parameters import NODES, SHARED
+from pneu_teleop.core.simulation import Trajectories
 from pneu_teleop.nodes.common import RECORD_QOS, stamp_ns, TOPICS
 from pneu_teleop.nodes.wire import WindowCodec
 import rclpy
@@ -64,21 +65,43 @@ class GraphRun:
     timing: dict
     missing: dict = field(default_factory=dict)
     exit_codes: dict = field(default_factory=dict)
+    cpu_percent: dict = field(default_factory=dict)
+    applied: np.ndarray = None
+    force: np.ndarray = None
+    speed: float = None
+
+    def trajectories(self):
+        """
+        Return the run as :class:`~pneu_teleop.core.simulation.Trajectories` (for plots).
+
+        The plant's effort A u_applied is stored in state k after the sample it acted over,
+        so ``applied`` is shifted back by one sample; ``disturbance`` is the force sensor.
+
+        :returns: the trajectories (x2D is not observed and is NaN)
+        """
+        applied = np.append(self.applied[1:], np.nan)
+        return Trajectories(time=self.time, x1_ref=self.x1_ref,
+                            x2_ref=np.full_like(self.x1, np.nan), x1=self.x1, x2=self.x2,
+                            command=self.command, applied=applied, disturbance=self.force,
+                            estimate=self.estimate, delay=np.full_like(self.x1, np.nan))
 
 
-def write_parameter_file(scenario, path, extra):
+def write_parameter_file(scenario, path, extra, node_extra=None):
     """
     Write a scenario (file and overrides as given) as one ROS 2 parameter file.
 
     :param scenario: the :class:`~pneu_teleop.core.config.Scenario`
     :param path: where to write
     :param extra: {parameter: value} for every node (run settings such as lockstep)
+    :param node_extra: {node: {parameter: value}} for single nodes
     """
     document = {}
+    node_extra = node_extra or {}
     for section, params in scenario.given.items():
         merged = dict(params)
         if section == SHARED:
             merged.update(extra)
+        merged.update(node_extra.get(section, {}))
         if merged:
             document[section] = {'ros__parameters': _nested(merged)}
     document.setdefault(SHARED, {'ros__parameters': _nested(extra)})
@@ -110,6 +133,7 @@ class Observer:
         self.estimates = {}
         self.references = []
         self.command_log = []
+        self.forces = {}
         self.diagnostics = {}
         self.feedback = 0
         node = self.node
@@ -123,9 +147,10 @@ class Observer:
                                  RECORD_QOS, raw=True)
         node.create_subscription(WrenchStamped, TOPICS['feedback'], self._on_feedback,
                                  RECORD_QOS)
+        node.create_subscription(WrenchStamped, TOPICS['force'], self._on_force, RECORD_QOS)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
 
-    RECORDED = ('command', 'estimate', 'reference', 'feedback')
+    RECORDED = ('command', 'estimate', 'reference', 'feedback', 'force')
     SETTLE = 0.3
 
     def poll_ready(self):
@@ -154,7 +179,11 @@ class Observer:
 
     def _on_state(self, message):
         self.states[stamp_ns(message.header.stamp)] = (message.position[0],
-                                                       message.velocity[0])
+                                                       message.velocity[0],
+                                                       message.effort[0])
+
+    def _on_force(self, message):
+        self.forces[stamp_ns(message.header.stamp)] = message.wrench.force.x
 
     def _on_command(self, message):
         self.commands[stamp_ns(message.header.stamp)] = message.fluid_pressure
@@ -194,6 +223,20 @@ def start_process(command, log_path, env):
         log.close()
 
 
+def cpu_seconds(pid):
+    """
+    Return the CPU time (user + system, all threads) a process has used.
+
+    :param pid: the process id
+    :returns: seconds, or ``None`` when it is gone
+    """
+    try:
+        fields = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def stop_processes(processes):
     """
     Stop child processes: SIGINT, a grace period, then SIGKILL and a shared-memory clean-up.
@@ -227,7 +270,8 @@ def clean_shared_memory():
 
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
-              startup_timeout=60.0, extra_parameters=None, progress=None):
+              startup_timeout=60.0, extra_parameters=None, node_parameters=None,
+              progress=None):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -238,6 +282,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :param log_dir: where the parameter file and the nodes' logs go (default: a temp dir)
     :param startup_timeout: seconds allowed until the first state arrives
     :param extra_parameters: {name: value} added for every node
+    :param node_parameters: {node: {name: value}} added for single nodes
     :param progress: ``None`` or a function ``progress(done, total)`` in samples
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
@@ -250,7 +295,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     extra = {'lockstep': lockstep, 'use_sim_time': lockstep,
              'wait_for_subscribers': 3 if lockstep else 2}
     extra.update(extra_parameters or {})
-    write_parameter_file(scenario, params_file, extra)
+    write_parameter_file(scenario, params_file, extra, node_parameters)
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     ros_args = ['--ros-args', '--params-file', str(params_file)]
@@ -268,6 +313,9 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         wait_for(executor, processes, work, lambda: observer.poll_ready() and observer.states,
                  startup_timeout, 'the first state')
         first = min(observer.states)
+        cpu_start = {name: cpu_seconds(p.pid) for name, p in processes.items()}
+        own_start = time.process_time()
+        wall_start = time.monotonic()
         if lockstep:
             period_ns = round(scenario.sample_period * 1e9)
 
@@ -282,6 +330,12 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
             end = time.monotonic() + duration
             wait_for(executor, processes, work, lambda: time.monotonic() >= end,
                      duration + 10.0, 'the end of the run')
+        elapsed = time.monotonic() - wall_start
+        speed = samples * scenario.sample_period / elapsed if lockstep else None
+        cpu = {name: 100.0 * (cpu_seconds(p.pid) - cpu_start[name]) / elapsed
+               for name, p in processes.items()
+               if cpu_start[name] is not None and cpu_seconds(p.pid) is not None}
+        cpu['observer'] = 100.0 * (time.process_time() - own_start) / elapsed
         last_diagnostics = time.monotonic() + 1.2
         wait_for(executor, processes, work, lambda: time.monotonic() >= last_diagnostics,
                  5.0, 'diagnostics')
@@ -290,7 +344,10 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         executor.shutdown()
         observer.node.destroy_node()
         rclpy.try_shutdown(context=context)
-    return _assemble(scenario, observer, lockstep, samples, first, codes)
+    run = _assemble(scenario, observer, lockstep, samples, first, codes)
+    run.cpu_percent = cpu
+    run.speed = speed
+    return run
 
 
 def wait_for(executor, processes, work, done, timeout, what):
@@ -321,8 +378,12 @@ def _assemble(scenario, observer, lockstep, samples, first, codes):
                         if s - first < round(scenario.reference.duration * 1e9))
         origin = min(r[0] for r in observer.references) if observer.references else first
         time_axis = (np.array(stamps, dtype=np.int64) - origin) * 1e-9
-    x1 = np.array([observer.states.get(s, (np.nan, np.nan))[0] for s in stamps])
-    x2 = np.array([observer.states.get(s, (np.nan, np.nan))[1] for s in stamps])
+    blank = (np.nan, np.nan, np.nan)
+    x1 = np.array([observer.states.get(s, blank)[0] for s in stamps])
+    x2 = np.array([observer.states.get(s, blank)[1] for s in stamps])
+    applied = np.array([observer.states.get(s, blank)[2] for s in stamps]) / \
+        scenario.plant.piston_area
+    force = np.array([observer.forces.get(s, np.nan) for s in stamps])
     command = np.array([observer.commands.get(s, np.nan) for s in stamps])
     estimate = np.array([observer.estimates.get(s, np.nan) for s in stamps])
     x1_ref = _reference_at(observer.references, stamps, period_ns)
@@ -337,7 +398,7 @@ def _assemble(scenario, observer, lockstep, samples, first, codes):
                               reference.trajectory, reference.amplitude,
                               reference.sample_period)
     return GraphRun(time_axis, x1_ref, x1, x2, command, estimate, metrics,
-                    dict(observer.diagnostics), missing, codes)
+                    dict(observer.diagnostics), missing, codes, applied=applied, force=force)
 
 
 def _reference_at(references, stamps, period_ns):

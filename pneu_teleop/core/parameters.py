@@ -176,6 +176,9 @@ SHARED_PARAMS = (
        'Lockstep: wall-clock wait after which the plant re-sends a state whose command is '
        'overdue, and the controller calls its inputs stale (sim time may pause on a loaded '
        'machine, so the real-time timeouts do not apply)', **_POSITIVE),
+    _p('stats_window', INTEGER, 2000, 'samples',
+       'Samples the loop-timing percentiles on /diagnostics cover', low=100, high=1_000_000,
+       read_only=True),
     _p('executor', STRING, 'events', '',
        'rclpy executor of the process (events = rclpy.experimental.EventsExecutor)',
        choices=EXECUTORS, read_only=True),

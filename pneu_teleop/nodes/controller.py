@@ -29,10 +29,10 @@ from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import controller_config
 from pneu_teleop.core.controllers import Controller
-from pneu_teleop.nodes.wire import WindowCodec
 from pneu_teleop.nodes.common import (
     CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, set_stamp, stamp_ns,
     StampedBuffer, TeleopNode, TOPICS)
+from pneu_teleop.nodes.wire import WindowCodec
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -53,7 +53,7 @@ class ControllerNode(TeleopNode):
         super().__init__(**kwargs)
         self.lockstep = self.values['lockstep']
         self.controller = Controller(self.config)
-        self.loop = LoopStats(self.period)
+        self.loop = LoopStats(self.period, self.values['stats_window'])
         self.counters.update(unpaired_references=0, faults=0, duplicate_states=0)
         self.references = StampedBuffer(64)
         self.pending_state = None

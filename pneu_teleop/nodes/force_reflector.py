@@ -34,7 +34,7 @@ class ForceReflectorNode(TeleopNode):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.reflector = ForceReflector(self.config)
-        self.loop = LoopStats(self.period)
+        self.loop = LoopStats(self.period, self.values['stats_window'])
         self.last_input_time = None
         self.fading = False
         self.output = WrenchStamped()

@@ -6,9 +6,11 @@ It publishes ``/master/reference`` (``trajectory_msgs/JointTrajectory``, joint
 i T``. Scripted trajectories publish ``preview_steps + 1`` points; ``trajectory: device``
 publishes one point.
 
-- **Scripted, real time:** a 1 kHz timer on the steady clock; the trajectory's time starts at
-  the first tick with a subscriber. Each tick publishes the window one sample ahead (for
-  t_{k+1}), so it is at the controller before the state it belongs to.
+- **Scripted, real time:** a 1 kHz timer on the steady clock. The trajectory starts with the
+  slave: the node waits for the plant's first state, takes its stamp as t_0 (then stops
+  listening), and stamps its windows on that sample grid. Each tick publishes the window one
+  sample ahead (for t_{k+1}), so it is at the controller before the state it belongs to and
+  the controller pairs them by stamp.
 - **Scripted, lockstep:** driven by the plant's states (no timer, no /clock): on x(t_k) the
   node publishes the window for t_{k+1} (and, at the start, for t_k). A repeated state gets
   the same windows again.
@@ -27,10 +29,10 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
-from pneu_teleop.nodes.wire import WindowCodec
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, set_stamp,
-    stamp_ns, TeleopNode, TOPICS)
+    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns,
+    TeleopNode, TOPICS)
+from pneu_teleop.nodes.wire import WindowCodec
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -48,7 +50,7 @@ class MasterReferenceNode(TeleopNode):
         super().__init__(**kwargs)
         self.lockstep = self.values['lockstep']
         self.device = self.values['trajectory'] == 'device'
-        self.loop = LoopStats(self.period)
+        self.loop = LoopStats(self.period, self.values['stats_window'])
         self.counters.update(feedback_messages=0)
         self.feedback = 0.0
         self.published_up_to = -1
@@ -73,9 +75,13 @@ class MasterReferenceNode(TeleopNode):
                 WrenchStamped, self.values['device_force_topic'], PUBLISH_QOS)
             self.create_subscription(JointState, self.values['device_topic'], self.on_device,
                                      CONTROL_QOS)
+        self.first_state = None
         if self.lockstep and not self.device:
             self.create_subscription(JointState, TOPICS['state'], self.on_state, CONTROL_QOS)
         else:
+            if not self.device:
+                self.first_state = self.create_subscription(
+                    JointState, TOPICS['state'], self.on_first_state, CONTROL_QOS)
             self.create_timer(self.period, self.on_tick, clock=self.steady)
 
     def build(self, values):
@@ -127,6 +133,21 @@ class MasterReferenceNode(TeleopNode):
         self.publish_window(k + 1, (k + 1) * self.period_ns)
         self.loop.tick(self.monotonic())
 
+    def on_first_state(self, message):
+        """
+        Real time: start the trajectory on the slave's sample clock, then stop listening.
+
+        :param message: the plant's first ``sensor_msgs/JointState``
+        """
+        if self.started_ns is not None:
+            return
+        epoch = stamp_ns(message.header.stamp)
+        lag = self.get_clock().now().nanoseconds - epoch
+        self.epoch_ns = epoch
+        self.started_ns = self.steady.now().nanoseconds - lag
+        self.publish_window(0, epoch)
+        self.destroy_subscription(self.first_state)
+
     def on_tick(self):
         """Real time: publish the window one sample ahead (scripted) or the device point."""
         if self.device:
@@ -134,12 +155,8 @@ class MasterReferenceNode(TeleopNode):
             return
         now_ns = self.steady.now().nanoseconds
         if self.started_ns is None:
-            if self.count_subscribers(TOPICS['reference']) < 1:
-                return
-            self.started_ns = now_ns
-            self.epoch_ns = self.get_clock().now().nanoseconds
-            self.publish_window(0, self.epoch_ns)
-        k = (now_ns - self.started_ns) // self.period_ns
+            return  # waiting for the slave's first sample
+        k = (now_ns - self.started_ns + self.period_ns // 2) // self.period_ns  # nearest
         skipped = max(0, k - self.published_up_to - 1) if self.published_up_to >= 0 else 0
         self.publish_window(k + 1, self.epoch_ns + (k + 1) * self.period_ns)
         self.loop.tick(now_ns * 1e-9, skipped=skipped)

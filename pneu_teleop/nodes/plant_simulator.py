@@ -56,7 +56,7 @@ class PlantSimulatorNode(TeleopNode):
         self.lockstep = self.values['lockstep']
         self.plant = Plant(self.config)
         self.line = DelayLine(max(self.config.delay_steps, 1) + 64)
-        self.loop = LoopStats(self.period)
+        self.loop = LoopStats(self.period, self.values['stats_window'])
         self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0)
         self.k = 0
         self.started = False
@@ -152,7 +152,9 @@ class PlantSimulatorNode(TeleopNode):
             self._publish_sample(0.0)
             self.loop.tick(now_ns * 1e-9)
             return
-        due = (now_ns - self.start_steady_ns) // self.period_ns
+        # nearest sample: the timer is phase-aligned with the grid, so a tick a few us early
+        # must not count as the previous sample (and the next as a skipped one)
+        due = (now_ns - self.start_steady_ns + self.period_ns // 2) // self.period_ns
         previous = self.k
         skipped = 0
         while self.k < due:
