@@ -20,6 +20,7 @@ from pneu_teleop.core.simulation import CHANNEL_UNITS, simulate
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 class CommandError(RuntimeError):
@@ -357,6 +358,9 @@ def main(argv=None, out=None):
     except (CommandError, OSError) as error:
         sys.stderr.write(f'pneu-teleop: error: {error}\n')
         return EXIT_FAILURE
+    except KeyboardInterrupt:
+        sys.stderr.write('pneu-teleop: interrupted\n')
+        return EXIT_INTERRUPTED
 
 
 if __name__ == '__main__':

@@ -33,6 +33,14 @@ def _truncated(values, limit):
     return values
 
 
+def _save(plt, fig, path, title):
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_run(trajectories, path, title=''):
     """
     Plot one run: position and reference, tracking error, pressure, force and estimate.
@@ -60,11 +68,7 @@ def plot_run(trajectories, path, title=''):
         axis.grid(True, alpha=0.3)
         if axis.get_legend_handles_labels()[0]:
             axis.legend(loc='best', fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path, title)
 
 
 def plot_comparison(panels, path, title=''):
@@ -98,8 +102,4 @@ def plot_comparison(panels, path, title=''):
         axis.set_xlabel('time (s)')
         axis.grid(True, alpha=0.3)
         axis.legend(loc='best', fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path, title)

@@ -14,6 +14,7 @@ clean-up), and the test checks none is left.
 import os
 import pathlib
 import signal
+import subprocess
 import sys
 import time
 
@@ -176,4 +177,20 @@ def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victi
         assert not refused.success and 'not fresh' in refused.message
     finally:
         graph.close()
+    assert no_leftovers()
+
+
+def test_ctrl_c_on_run_stops_every_process(tmp_path):
+    command = [sys.executable, '-m', 'pneu_teleop', 'run',
+               str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
+               str(tmp_path)]
+    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / 'controller.log').exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(5.0)
+    run.send_signal(signal.SIGINT)
+    _, errors = run.communicate(timeout=30)
+    assert run.returncode == 130 and 'interrupted' in errors
     assert no_leftovers()

@@ -301,3 +301,39 @@ def test_topic_names_are_the_contract():
         'reference': '/master/reference', 'state': '/slave/joint_states',
         'command': '/slave/pressure_command', 'force': '/slave/force',
         'estimate': '/controller/disturbance_estimate', 'feedback': '/master/force_feedback'}
+
+
+def test_device_mapping_scales_limits_and_rate_limits():
+    from pneu_teleop.core.reflector import DeviceMapping
+    values = {'motion_scale': 0.5, 'device_offset': 0.1, 'workspace_min': 0.0,
+              'workspace_max': 0.02, 'velocity_limit': 0.01, 'sample_period': 0.001,
+              'feedforward': True}
+    mapping = DeviceMapping(values)
+    assert mapping.step(None) == (0.0, 0.0, 0.0)  # no device sample yet
+    # target 0.5 (0.12 - 0.1) = 10 mm; at most 0.01 m/s * 1 ms = 10 um per sample
+    x1, x2, _ = mapping.step(0.12)
+    assert x1 == pytest.approx(1e-5) and x2 == pytest.approx(0.01)
+    for _ in range(5000):
+        x1, x2, _ = mapping.step(0.5)  # target 0.2 m is clipped to the workspace (20 mm)
+    assert x1 == pytest.approx(0.02) and x2 == 0.0
+    assert mapping.step(None)[0] == pytest.approx(0.02)  # stale: hold
+
+
+def test_device_mode_publishes_one_point_and_forwards_feedback(context):
+    from pneu_teleop.nodes.master_reference import MasterReferenceNode
+    node = MasterReferenceNode(context=context, parameter_overrides=overrides(
+        trajectory='device'))
+    try:
+        assert len(node.message.points) == 1
+        bad = JointState(name=['q'], position=[math.nan])
+        node.on_device(bad)
+        assert node.counters['rejected_inputs'] == 1
+        node.on_device(JointState(name=['q'], position=[0.004]))
+        node._device_tick()
+        assert node.message.points[0].positions[0] == pytest.approx(2e-5)
+        feedback = WrenchStamped()
+        feedback.wrench.force.x = 1.5
+        node.on_feedback(feedback)
+        assert node.feedback == 1.5 and node.counters['feedback_messages'] == 1
+    finally:
+        node.destroy_node()

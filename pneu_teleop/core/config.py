@@ -375,7 +375,7 @@ def scenario_from_values(values, given, source=''):
     controller = controller_config(values[P.CONTROLLER], source)
     plant = plant_config(values[P.PLANT], source)
     reference = reference_config(values[P.MASTER], source)
-    reflector = _build(ReflectorConfig, values[P.REFLECTOR])
+    reflector = reflector_config(values[P.REFLECTOR], source)
     warnings = tuple(stability_advisories(controller.c1, controller.delay_steps,
                                           controller.sample_period))
     return Scenario(controller, plant, reference, reflector, values, given, warnings, source)
@@ -476,3 +476,14 @@ def reference_config(node_values, source=''):
         raise ConfigError(f'{source}: master_reference.duration: must cover at least one '
                           f'sample, got {config.duration:g} s')
     return config
+
+
+def reflector_config(node_values, source=''):
+    """
+    Build a :class:`ReflectorConfig` (its rules are all per parameter).
+
+    :param node_values: the force reflector's resolved parameters
+    :param source: what to name in error messages (unused: no cross-parameter rule)
+    :returns: the configuration
+    """
+    return _build(ReflectorConfig, node_values)

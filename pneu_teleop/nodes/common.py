@@ -214,14 +214,15 @@ class TeleopNode(Node):
     """
     A node whose parameters come from the table, validated at start-up and at every set.
 
-    Subclasses set :attr:`NODE` and implement :meth:`build` (values -> configuration,
-    raising :class:`ConfigError`) and :meth:`apply` (take a new configuration, between
-    cycles).
+    Subclasses set :attr:`NODE` and :attr:`BUILDER` (the core function that turns resolved
+    values into the node's configuration, raising :class:`ConfigError`), and implement
+    :meth:`apply` (take a new configuration, between cycles).
 
     :param kwargs: passed to :class:`rclpy.node.Node` (context, parameter_overrides, ...)
     """
 
     NODE = ''
+    BUILDER = None
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE, **kwargs)
@@ -304,13 +305,13 @@ class TeleopNode(Node):
 
     def build(self, values):
         """
-        Turn resolved values into the node's configuration.
+        Turn resolved values into the node's configuration, with :attr:`BUILDER`.
 
         :param values: {name: value}
         :returns: the configuration
         :raises ConfigError: when a rule is broken
         """
-        return values
+        return type(self).BUILDER(values, 'parameters')
 
     def apply(self, config):
         """

@@ -48,6 +48,7 @@ class ControllerNode(TeleopNode):
     """
 
     NODE = P.CONTROLLER
+    BUILDER = staticmethod(controller_config)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -73,15 +74,6 @@ class ControllerNode(TeleopNode):
                                  CONTROL_QOS, raw=True)
         self.create_service(Trigger, '~/reset_fault', self.on_reset)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
-
-    def build(self, values):
-        """
-        Build the controller configuration (stability conditions included).
-
-        :param values: the resolved parameters
-        :returns: a :class:`~pneu_teleop.core.config.ControllerConfig`
-        """
-        return controller_config(values, 'parameters')
 
     def apply(self, config):
         """

@@ -14,7 +14,7 @@ and counted. On shutdown it publishes zero force.
 
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import ReflectorConfig
+from pneu_teleop.core.config import reflector_config
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.nodes.common import (
     CONTROL_QOS, finite, LoopStats, PUBLISH_QOS, run_nodes, TeleopNode, TOPICS)
@@ -30,6 +30,7 @@ class ForceReflectorNode(TeleopNode):
     """
 
     NODE = P.REFLECTOR
+    BUILDER = staticmethod(reflector_config)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -43,16 +44,6 @@ class ForceReflectorNode(TeleopNode):
         self.input = None
         self._subscribe(self.config.source)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
-
-    def build(self, values):
-        """
-        Build the reflector configuration.
-
-        :param values: the resolved parameters
-        :returns: a :class:`~pneu_teleop.core.config.ReflectorConfig`
-        """
-        names = ReflectorConfig.__dataclass_fields__
-        return ReflectorConfig(**{name: values[name] for name in names})
 
     def _subscribe(self, source):
         # only the selected source: deserialising both topics would double the cost

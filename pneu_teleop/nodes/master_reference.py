@@ -45,6 +45,7 @@ class MasterReferenceNode(TeleopNode):
     """
 
     NODE = P.MASTER
+    BUILDER = staticmethod(reference_config)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -83,15 +84,6 @@ class MasterReferenceNode(TeleopNode):
                 self.first_state = self.create_subscription(
                     JointState, TOPICS['state'], self.on_first_state, CONTROL_QOS)
             self.create_timer(self.period, self.on_tick, clock=self.steady)
-
-    def build(self, values):
-        """
-        Build the reference configuration.
-
-        :param values: the resolved parameters
-        :returns: a :class:`~pneu_teleop.core.config.ReferenceConfig`
-        """
-        return reference_config(values, 'parameters')
 
     def apply(self, config):
         """

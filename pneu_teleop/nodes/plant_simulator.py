@@ -50,6 +50,7 @@ class PlantSimulatorNode(TeleopNode):
     """
 
     NODE = P.PLANT
+    BUILDER = staticmethod(plant_config)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -75,15 +76,6 @@ class PlantSimulatorNode(TeleopNode):
             self.create_timer(0.01, self.on_lockstep_watchdog, clock=self.steady)
         else:
             self.create_timer(self.period, self.on_tick, clock=self.steady)
-
-    def build(self, values):
-        """
-        Build the plant configuration.
-
-        :param values: the resolved parameters
-        :returns: a :class:`~pneu_teleop.core.config.PlantConfig`
-        """
-        return plant_config(values, 'parameters')
 
     def apply(self, config):
         """
