@@ -28,8 +28,8 @@ import numpy as np
 from pneu_teleop.core.metrics import compute_metrics
 from pneu_teleop.core.parameters import NODES, SHARED
 from pneu_teleop.core.simulation import Trajectories
-from pneu_teleop.nodes.common import RECORD_QOS, stamp_ns, TOPICS
-from pneu_teleop.nodes.wire import WindowCodec
+from pneu_teleop.nodes.common import RECORD_QOS, TOPICS
+from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
@@ -139,15 +139,19 @@ class Observer:
         node = self.node
         self.state_subscription = None
         self.ready_since = None
-        node.create_subscription(FluidPressure, TOPICS['command'], self._on_command, RECORD_QOS)
+        self.state_codec, self.pressure_codec = StateCodec(), PressureCodec()
+        self.wrench_codec = WrenchCodec()
+        node.create_subscription(FluidPressure, TOPICS['command'], self._on_command, RECORD_QOS,
+                                 raw=True)
         node.create_subscription(WrenchStamped, TOPICS['estimate'], self._on_estimate,
-                                 RECORD_QOS)
+                                 RECORD_QOS, raw=True)
         self.codec = WindowCodec(1, 1)
         node.create_subscription(JointTrajectory, TOPICS['reference'], self._on_reference,
                                  RECORD_QOS, raw=True)
         node.create_subscription(WrenchStamped, TOPICS['feedback'], self._on_feedback,
-                                 RECORD_QOS)
-        node.create_subscription(WrenchStamped, TOPICS['force'], self._on_force, RECORD_QOS)
+                                 RECORD_QOS, raw=True)
+        node.create_subscription(WrenchStamped, TOPICS['force'], self._on_force, RECORD_QOS,
+                                 raw=True)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
 
     RECORDED = ('command', 'estimate', 'reference', 'feedback', 'force')
@@ -172,32 +176,38 @@ class Observer:
             self.ready_since = self.ready_since or now
             if now - self.ready_since >= self.SETTLE:
                 self.state_subscription = self.node.create_subscription(
-                    JointState, TOPICS['state'], self._on_state, RECORD_QOS)
+                    JointState, TOPICS['state'], self._on_state, RECORD_QOS, raw=True)
         else:
             self.ready_since = None
         return False
 
-    def _on_state(self, message):
-        self.states[stamp_ns(message.header.stamp)] = (message.position[0],
-                                                       message.velocity[0],
-                                                       message.effort[0])
+    def _on_state(self, data):
+        decoded = self.state_codec.decode(data)
+        if decoded is not None:
+            self.states[decoded[0]] = decoded[1:]
 
-    def _on_force(self, message):
-        self.forces[stamp_ns(message.header.stamp)] = message.wrench.force.x
+    def _on_force(self, data):
+        decoded = self.wrench_codec.decode(data)
+        if decoded is not None:
+            self.forces[decoded[0]] = decoded[1]
 
-    def _on_command(self, message):
-        self.commands[stamp_ns(message.header.stamp)] = message.fluid_pressure
-        self.command_log.append((time.monotonic(), message.fluid_pressure))
+    def _on_command(self, data):
+        decoded = self.pressure_codec.decode(data)
+        if decoded is not None:
+            self.commands[decoded[0]] = decoded[1]
+            self.command_log.append((time.monotonic(), decoded[1]))
 
-    def _on_estimate(self, message):
-        self.estimates[stamp_ns(message.header.stamp)] = message.wrench.force.x
+    def _on_estimate(self, data):
+        decoded = self.wrench_codec.decode(data)
+        if decoded is not None:
+            self.estimates[decoded[0]] = decoded[1]
 
     def _on_reference(self, data):
         decoded = self.codec.decode(data)
         if decoded is not None:
             self.references.append((decoded[0], list(decoded[1])))
 
-    def _on_feedback(self, message):
+    def _on_feedback(self, data):
         self.feedback += 1
 
     def _on_diagnostics(self, message):

@@ -45,7 +45,18 @@ STEP_TIME_TOLERANCE_S = 0.02
 
 
 def no_leftovers():
-    return not any('pneu_teleop.nodes' in _cmdline(pid) for pid in _pids())
+    """Tell whether no node process started by this test process is still there."""
+    mine = str(os.getpid())
+    return not any('pneu_teleop' in _cmdline(pid) and _parent(pid) == mine for pid in _pids())
+
+
+def _parent(pid):
+    try:
+        status = pathlib.Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return ''
+    return next((line.split()[1] for line in status.splitlines()
+                 if line.startswith('PPid:')), '')
 
 
 def _pids():

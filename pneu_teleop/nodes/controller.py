@@ -30,9 +30,9 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import controller_config
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, set_stamp, stamp_ns,
-    StampedBuffer, TeleopNode, TOPICS)
-from pneu_teleop.nodes.wire import WindowCodec
+    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, StampedBuffer,
+    TeleopNode, TOPICS)
+from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -63,11 +63,13 @@ class ControllerNode(TeleopNode):
         self.last_reference_time = None
         self.last_valid_command = 0.0
         self.fault = ''
-        self.command = FluidPressure(variance=0.0)
-        self.estimate = WrenchStamped()
+        self.state_codec = StateCodec()
+        self.pressure_codec = PressureCodec()
+        self.wrench_codec = WrenchCodec()
         self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], PUBLISH_QOS)
         self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], PUBLISH_QOS)
-        self.create_subscription(JointState, TOPICS['state'], self.on_state, CONTROL_QOS)
+        self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes, CONTROL_QOS,
+                                 raw=True)
         # raw: decoded by WindowCodec, ten times faster than rclpy message objects
         self.codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
         self.create_subscription(JointTrajectory, TOPICS['reference'], self.on_reference_bytes,
@@ -84,9 +86,21 @@ class ControllerNode(TeleopNode):
         self.controller.configure(config)
 
     # inputs -----------------------------------------------------------------------------
+    def on_state_bytes(self, data):
+        """
+        Take a serialized state.
+
+        :param data: CDR bytes of a ``sensor_msgs/JointState``
+        """
+        decoded = self.state_codec.decode(data)
+        if decoded is None:
+            self.counters['rejected_inputs'] += 1
+            return
+        self.take_state(decoded[0], decoded[1], decoded[2])
+
     def on_state(self, message):
         """
-        Take x(t_k) and answer it with u_k.
+        Take a state message.
 
         :param message: ``sensor_msgs/JointState``
         """
@@ -94,8 +108,21 @@ class ControllerNode(TeleopNode):
         if state is None:
             self.counters['rejected_inputs'] += 1
             return
+        self.take_state(stamp_ns(message.header.stamp), state[0], state[1])
+
+    def take_state(self, stamp, x1, x2):
+        """
+        Take x(t_k) and answer it with u_k.
+
+        :param stamp: the state's stamp (ns)
+        :param x1: position (m)
+        :param x2: rate (m/s)
+        """
+        if not finite(x1, x2):
+            self.counters['rejected_inputs'] += 1
+            return
+        state = (x1, x2)
         self.last_state_time = self.monotonic()
-        stamp = stamp_ns(message.header.stamp)
         if self.last_answer is not None and self.last_answer[0] == stamp:
             self.counters['duplicate_states'] += 1  # lockstep re-send: same answer again
             self._publish(stamp, self.last_answer[1], self.last_answer[2])
@@ -169,12 +196,9 @@ class ControllerNode(TeleopNode):
                        latency=latency * 1e-9 if not self.lockstep else None)
 
     def _publish(self, stamp, command, estimate):
-        set_stamp(self.command.header, stamp)
-        self.command.fluid_pressure = command
-        self.command_pub.publish(self.command)
-        set_stamp(self.estimate.header, stamp)
-        self.estimate.wrench.force.x = estimate
-        self.estimate_pub.publish(self.estimate)
+        self.command_pub.publish(self.pressure_codec.encode(stamp, command, 0.0))
+        self.estimate_pub.publish(self.wrench_codec.encode(stamp, estimate, 0.0, 0.0, 0.0, 0.0,
+                                                           0.0))
 
     # safety -----------------------------------------------------------------------------
     def safe_command(self):

@@ -17,7 +17,8 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reflector_config
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, LoopStats, PUBLISH_QOS, run_nodes, TeleopNode, TOPICS)
+    CONTROL_QOS, finite, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, TeleopNode, TOPICS)
+from pneu_teleop.nodes.wire import WrenchCodec
 
 WATCHDOG_PERIOD = 0.01
 
@@ -38,7 +39,7 @@ class ForceReflectorNode(TeleopNode):
         self.loop = LoopStats(self.period, self.values['stats_window'])
         self.last_input_time = None
         self.fading = False
-        self.output = WrenchStamped()
+        self.codec = WrenchCodec()
         self.feedback_pub = self.create_publisher(WrenchStamped, TOPICS['feedback'],
                                                   PUBLISH_QOS)
         self.input = None
@@ -49,12 +50,9 @@ class ForceReflectorNode(TeleopNode):
         # only the selected source: deserialising both topics would double the cost
         if self.input is not None:
             self.destroy_subscription(self.input)
-        if source == 'sensor':
-            self.input = self.create_subscription(WrenchStamped, TOPICS['force'],
-                                                  self.on_sensor, CONTROL_QOS)
-        else:
-            self.input = self.create_subscription(WrenchStamped, TOPICS['estimate'],
-                                                  self.on_estimate, CONTROL_QOS)
+        topic = TOPICS['force'] if source == 'sensor' else TOPICS['estimate']
+        self.input = self.create_subscription(WrenchStamped, topic, self.on_input_bytes,
+                                              CONTROL_QOS, raw=True)
 
     def apply(self, config):
         """
@@ -65,6 +63,18 @@ class ForceReflectorNode(TeleopNode):
         if config.source != self.reflector.config.source:
             self._subscribe(config.source)
         self.reflector.configure(config)
+
+    def on_input_bytes(self, data):
+        """
+        Reflect one serialized sample of the subscribed source.
+
+        :param data: CDR bytes of a ``geometry_msgs/WrenchStamped``
+        """
+        decoded = self.codec.decode(data)
+        if decoded is None:
+            self.counters['rejected_inputs'] += 1
+            return
+        self.reflect(decoded[0], decoded[1])
 
     def on_sensor(self, message):
         """
@@ -89,16 +99,22 @@ class ForceReflectorNode(TeleopNode):
         :param message: ``geometry_msgs/WrenchStamped``
         :param source: which topic it came from
         """
-        if source != self.config.source:
-            return
-        force = message.wrench.force.x
+        if source == self.config.source:
+            self.reflect(stamp_ns(message.header.stamp), message.wrench.force.x)
+
+    def reflect(self, stamp, force):
+        """
+        Reflect one sample.
+
+        :param stamp: the input's stamp (ns), given to the output
+        :param force: the input force (N)
+        """
         if not finite(force):
             self.counters['rejected_inputs'] += 1
             return
         self.last_input_time = self.monotonic()
         self.fading = False
-        self.output.header.stamp = message.header.stamp
-        self._publish(self.reflector.step(force, self.period))
+        self._publish(stamp, self.reflector.step(force, self.period))
         self.loop.tick(self.last_input_time)
 
     def on_watchdog(self):
@@ -111,19 +127,17 @@ class ForceReflectorNode(TeleopNode):
             self.fading = True
             self.counters['stale_events'] += 1
         if self.reflector.output != 0.0 or self.reflector.filtered != 0.0:
-            self.output.header.stamp = self.get_clock().now().to_msg()
-            self._publish(self.reflector.step(None, WATCHDOG_PERIOD))
+            self._publish(self.get_clock().now().nanoseconds,
+                          self.reflector.step(None, WATCHDOG_PERIOD))
             if abs(self.reflector.output) < 1e-9:
                 self.reflector.reset()
 
-    def _publish(self, force):
-        self.output.wrench.force.x = force
-        self.feedback_pub.publish(self.output)
+    def _publish(self, stamp, force):
+        self.feedback_pub.publish(self.codec.encode(stamp, force, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def on_shutdown(self):
         """Leave the operator with zero force."""
-        self.output.header.stamp = self.get_clock().now().to_msg()
-        self._publish(0.0)
+        self._publish(self.get_clock().now().nanoseconds, 0.0)
 
     def diagnostic_values(self):
         """

@@ -30,9 +30,9 @@ from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns,
-    TeleopNode, TOPICS)
-from pneu_teleop.nodes.wire import WindowCodec
+    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, TeleopNode,
+    TOPICS)
+from pneu_teleop.nodes.wire import StateCodec, WindowCodec, WrenchCodec
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -66,8 +66,10 @@ class MasterReferenceNode(TeleopNode):
         self.codec = WindowCodec(points, self.period_ns)
         self.reference_pub = self.create_publisher(JointTrajectory, TOPICS['reference'],
                                                    PUBLISH_QOS)
-        self.create_subscription(WrenchStamped, TOPICS['feedback'], self.on_feedback,
-                                 CONTROL_QOS)
+        self.state_codec = StateCodec()
+        self.wrench_codec = WrenchCodec()
+        self.create_subscription(WrenchStamped, TOPICS['feedback'], self.on_feedback_bytes,
+                                 CONTROL_QOS, raw=True)
         if self.device:
             self.mapping = DeviceMapping(self.values)
             self.device_position = None
@@ -78,11 +80,13 @@ class MasterReferenceNode(TeleopNode):
                                      CONTROL_QOS)
         self.first_state = None
         if self.lockstep and not self.device:
-            self.create_subscription(JointState, TOPICS['state'], self.on_state, CONTROL_QOS)
+            self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes,
+                                     CONTROL_QOS, raw=True)
         else:
             if not self.device:
                 self.first_state = self.create_subscription(
-                    JointState, TOPICS['state'], self.on_first_state, CONTROL_QOS)
+                    JointState, TOPICS['state'], self.on_first_state_bytes, CONTROL_QOS,
+                    raw=True)
             self.create_timer(self.period, self.on_tick, clock=self.steady)
 
     def apply(self, config):
@@ -110,13 +114,17 @@ class MasterReferenceNode(TeleopNode):
         self.published_up_to = k
 
     # scripted ---------------------------------------------------------------------------
-    def on_state(self, message):
+    def on_state_bytes(self, data):
         """
         Lockstep: publish the window for the next sample when x(t_k) arrives.
 
-        :param message: ``sensor_msgs/JointState`` from the plant
+        :param data: CDR bytes of the plant's ``sensor_msgs/JointState``
         """
-        k = sample_index(stamp_ns(message.header.stamp), self.period_ns)
+        decoded = self.state_codec.decode(data)
+        if decoded is None:
+            self.counters['rejected_inputs'] += 1
+            return
+        k = sample_index(decoded[0], self.period_ns)
         if k < 0:
             self.counters['rejected_inputs'] += 1
             return
@@ -125,15 +133,16 @@ class MasterReferenceNode(TeleopNode):
         self.publish_window(k + 1, (k + 1) * self.period_ns)
         self.loop.tick(self.monotonic())
 
-    def on_first_state(self, message):
+    def on_first_state_bytes(self, data):
         """
         Real time: start the trajectory on the slave's sample clock, then stop listening.
 
-        :param message: the plant's first ``sensor_msgs/JointState``
+        :param data: CDR bytes of the plant's first ``sensor_msgs/JointState``
         """
-        if self.started_ns is not None:
+        decoded = self.state_codec.decode(data)
+        if self.started_ns is not None or decoded is None:
             return
-        epoch = stamp_ns(message.header.stamp)
+        epoch = decoded[0]
         lag = self.get_clock().now().nanoseconds - epoch
         self.epoch_ns = epoch
         self.started_ns = self.steady.now().nanoseconds - lag
@@ -186,20 +195,34 @@ class MasterReferenceNode(TeleopNode):
         self.loop.tick(self.monotonic())
 
     # feedback ---------------------------------------------------------------------------
+    def on_feedback_bytes(self, data):
+        """
+        Receive the serialized force to render; forward it as it is in device mode.
+
+        :param data: CDR bytes of a ``geometry_msgs/WrenchStamped``
+        """
+        decoded = self.wrench_codec.decode(data)
+        if decoded is None or not self._take_feedback(decoded[1]):
+            return
+        if self.device:
+            self.device_force_pub.publish(data)
+
     def on_feedback(self, message):
         """
         Receive the force to render; forward it to the device in device mode.
 
         :param message: ``geometry_msgs/WrenchStamped``
         """
-        force = message.wrench.force.x
+        if self._take_feedback(message.wrench.force.x) and self.device:
+            self.device_force_pub.publish(message)
+
+    def _take_feedback(self, force):
         if not finite(force):
             self.counters['rejected_inputs'] += 1
-            return
+            return False
         self.feedback = force
         self.counters['feedback_messages'] += 1
-        if self.device:
-            self.device_force_pub.publish(message)
+        return True
 
     def diagnostic_values(self):
         """

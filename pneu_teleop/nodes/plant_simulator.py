@@ -33,8 +33,9 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, set_stamp,
-    stamp_ns, TeleopNode, TOPICS)
+    CONTROL_QOS, finite, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns, TeleopNode,
+    TOPICS)
+from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WrenchCodec
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
 
@@ -65,13 +66,17 @@ class PlantSimulatorNode(TeleopNode):
         self.last_applied = 0.0
         self.waiting_since = None
         self.peers_since = None
-        self.state = JointState(name=[JOINT], position=[0.0], velocity=[0.0], effort=[0.0])
-        self.force = WrenchStamped()
+        self.state_codec = StateCodec()
+        self.wrench_codec = WrenchCodec()
+        self.pressure_codec = PressureCodec()
         self.state_pub = self.create_publisher(JointState, TOPICS['state'], PUBLISH_QOS)
         self.force_pub = self.create_publisher(WrenchStamped, TOPICS['force'], PUBLISH_QOS)
         self.clock_pub = self.create_publisher(ClockMessage, '/clock', 10) \
             if self.lockstep else None
-        self.create_subscription(FluidPressure, TOPICS['command'], self.on_command, CONTROL_QOS)
+        # raw: messages are packed and unpacked by pneu_teleop.nodes.wire, much faster than
+        # rclpy's Python message objects; the bytes on the wire are the standard CDR
+        self.create_subscription(FluidPressure, TOPICS['command'], self.on_command_bytes,
+                                 CONTROL_QOS, raw=True)
         if self.lockstep:
             self.create_timer(0.01, self.on_lockstep_watchdog, clock=self.steady)
         else:
@@ -113,14 +118,10 @@ class PlantSimulatorNode(TeleopNode):
     def _publish_sample(self, applied):
         k = self.k
         stamp = self._stamp(k)
-        set_stamp(self.state.header, stamp)
-        self.state.position[0] = self.plant.x1
-        self.state.velocity[0] = self.plant.x2
-        self.state.effort[0] = self.config.piston_area * applied
-        self.state_pub.publish(self.state)
-        set_stamp(self.force.header, stamp)
-        self.force.wrench.force.x = self.plant.force(k)
-        self.force_pub.publish(self.force)
+        self.state_pub.publish(self.state_codec.encode(
+            stamp, self.plant.x1, self.plant.x2, self.config.piston_area * applied))
+        self.force_pub.publish(self.wrench_codec.encode(stamp, self.plant.force(k), 0.0, 0.0,
+                                                        0.0, 0.0, 0.0))
 
     def _applied(self, k):
         command = self.line.get(k - self.plant.delays.delay(k))
@@ -192,17 +193,36 @@ class PlantSimulatorNode(TeleopNode):
             self._publish_sample(self.last_applied)
 
     # commands ---------------------------------------------------------------------------
+    def on_command_bytes(self, data):
+        """
+        Take a serialized command.
+
+        :param data: CDR bytes of a ``sensor_msgs/FluidPressure``
+        """
+        decoded = self.pressure_codec.decode(data)
+        if decoded is None:
+            self.counters['rejected_inputs'] += 1
+            return
+        self.take_command(decoded[0], decoded[1])
+
     def on_command(self, message):
         """
-        Store u_k by its stamp; in lockstep, advance when it is the awaited one.
+        Take a command message.
 
         :param message: ``sensor_msgs/FluidPressure``
         """
-        command = message.fluid_pressure
+        self.take_command(stamp_ns(message.header.stamp), message.fluid_pressure)
+
+    def take_command(self, stamp, command):
+        """
+        Store u_k by its stamp; in lockstep, advance when it is the awaited one.
+
+        :param stamp: the command's stamp (ns): the state it answers
+        :param command: u_k (Pa)
+        """
         if not finite(command):
             self.counters['rejected_inputs'] += 1
             return
-        stamp = stamp_ns(message.header.stamp)
         offset = stamp - self.epoch_ns
         k = sample_index(offset, self.period_ns)
         if not self.started or k < 0 or k > self.k or \

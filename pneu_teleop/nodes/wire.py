@@ -158,3 +158,137 @@ class WindowCodec:
             x3.append(point.accelerations[0] if len(point.accelerations) else 0.0)
         stamp = message.header.stamp
         return stamp.sec * 1_000_000_000 + stamp.nanosec, x1, x2, x3
+
+
+def _header(layout):
+    layout.add('i', 4)  # header.stamp.sec
+    layout.add('I', 4)  # header.stamp.nanosec
+    layout.add('I', 4)  # frame_id length (with its terminating zero)
+    layout.raw(1)       # empty frame_id
+
+
+class _FixedCodec:
+    """
+    A message of one fixed layout: a header with an empty frame_id, then doubles.
+
+    Subclasses give the layout (:meth:`_layout`), the constant fields the decoder checks
+    (``_constants``: {field index: value}), where the doubles are (``_doubles``), the message
+    type (``TYPE``) and how to read the doubles from a message (:meth:`_from_message`).
+    """
+
+    TYPE = None
+
+    def __init__(self):
+        self.struct = self._layout()
+        self.size = len(_ENCAPSULATION) + self.struct.size
+        self._template = [0] * len(self._fields())
+
+    def _fields(self):
+        return self.struct.unpack(bytes(self.struct.size))
+
+    def encode(self, stamp_ns, *doubles):
+        """
+        Serialise a message.
+
+        :param stamp_ns: header stamp (ns)
+        :param doubles: the message's values, in layout order
+        :returns: the CDR bytes, publishable as a serialized message of :attr:`TYPE`
+        """
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        values = self._template
+        values[0], values[1] = sec, nanosec
+        for index, (position, value) in enumerate(zip(self._doubles, doubles)):
+            values[position] = value
+        for position, value in self._constants.items():
+            values[position] = value
+        return _ENCAPSULATION + self.struct.pack(*values)
+
+    def decode(self, data):
+        """
+        Deserialise a message.
+
+        :param data: CDR bytes
+        :returns: (stamp ns, doubles...) or ``None`` when it is not a well-formed message of
+            the expected content
+        """
+        if len(data) >= self.size and data[:4] == _ENCAPSULATION:
+            fields = self.struct.unpack_from(data, 4)
+            if all(fields[i] == value for i, value in self._constants.items()):
+                return (fields[0] * 1_000_000_000 + fields[1],) + \
+                    tuple(fields[i] for i in self._doubles)
+        try:
+            message = deserialize_message(data, self.TYPE)
+        except (RuntimeError, ValueError, TypeError):
+            return None
+        doubles = self._from_message(message)
+        if doubles is None:
+            return None
+        stamp = message.header.stamp
+        return (stamp.sec * 1_000_000_000 + stamp.nanosec,) + tuple(doubles)
+
+
+class StateCodec(_FixedCodec):
+    """``sensor_msgs/JointState`` of joint ``insertion``: (x1, x2, effort)."""
+
+    from sensor_msgs.msg import JointState as TYPE
+
+    def _layout(self):
+        layout = _Layout()
+        _header(layout)
+        layout.add('I', 4)  # name count
+        layout.add('I', 4)  # name length
+        layout.raw(len(JOINT) + 1)
+        for _array in range(3):  # position, velocity, effort: one double each
+            layout.add('I', 4)
+            layout.add('d', 8)
+        self._constants = {2: 1, 3: b'\0', 4: 1, 5: len(JOINT) + 1, 6: JOINT.encode() + b'\0',
+                           7: 1, 9: 1, 11: 1}
+        self._doubles = (8, 10, 12)
+        return layout.build()
+
+    @staticmethod
+    def _from_message(message):
+        try:
+            index = list(message.name).index(JOINT) if message.name else 0
+            return (message.position[index], message.velocity[index],
+                    message.effort[index] if len(message.effort) > index else 0.0)
+        except (ValueError, IndexError):
+            return None
+
+
+class PressureCodec(_FixedCodec):
+    """``sensor_msgs/FluidPressure``: (fluid_pressure, variance)."""
+
+    from sensor_msgs.msg import FluidPressure as TYPE
+
+    def _layout(self):
+        layout = _Layout()
+        _header(layout)
+        layout.add('d', 8)
+        layout.add('d', 8)
+        self._constants = {2: 1, 3: b'\0'}
+        self._doubles = (4, 5)
+        return layout.build()
+
+    @staticmethod
+    def _from_message(message):
+        return message.fluid_pressure, message.variance
+
+
+class WrenchCodec(_FixedCodec):
+    """``geometry_msgs/WrenchStamped``: (force x, y, z, torque x, y, z)."""
+
+    from geometry_msgs.msg import WrenchStamped as TYPE
+
+    def _layout(self):
+        layout = _Layout()
+        _header(layout)
+        layout.add('d', 8, 6)
+        self._constants = {2: 1, 3: b'\0'}
+        self._doubles = (4, 5, 6, 7, 8, 9)
+        return layout.build()
+
+    @staticmethod
+    def _from_message(message):
+        force, torque = message.wrench.force, message.wrench.torque
+        return force.x, force.y, force.z, torque.x, torque.y, torque.z
