@@ -39,7 +39,9 @@ import yaml
 
 MODULES = {name: f'pneu_teleop.nodes.{name}' for name in NODES}
 _NEVER = Future()
-GRACE = 5.0
+GRACE = 8.0
+# the plant is stopped first, so the other nodes are not flooded while they shut down
+STOP_FIRST = ('plant_simulator',)
 
 
 class GraphError(RuntimeError):
@@ -254,6 +256,14 @@ def stop_processes(processes):
     :param processes: {name: Popen}
     :returns: {name: exit code}
     """
+    first = [name for name in STOP_FIRST if name in processes]
+    for name in first:
+        if processes[name].poll() is None:
+            os.killpg(processes[name].pid, signal.SIGINT)
+            try:
+                processes[name].wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                pass
     for process in processes.values():
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGINT)

@@ -14,6 +14,7 @@ sample (or, in lockstep, the one whose stamp they wait for), so no backlog adds 
 """
 
 import bisect
+import faulthandler
 import math
 import os
 import signal
@@ -50,6 +51,9 @@ CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 RECORD_QOS = PUBLISH_QOS
 
 JOINT = 'insertion'
+
+# seconds a node's teardown may take after its safe output is published
+TEARDOWN_LIMIT = 3.0
 
 TOPICS = {
     'reference': '/master/reference',
@@ -454,13 +458,17 @@ def run_nodes(factories, args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # the safe outputs first; then a bounded teardown: should rclpy hang while tearing
+        # down (seen once under heavy load), dump every thread's stack to the log and exit
         for node in nodes:
             node.on_shutdown()
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT, exit=True)
         for node in nodes:
             node.destroy_node()
         if executor is not None:
             executor.shutdown()
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
     return code
 
 
