@@ -22,8 +22,8 @@ import numpy as np
 from pneu_teleop.core.config import load_scenario, with_overrides
 from pneu_teleop.core.simulation import simulate
 from pneu_teleop.graph_run import (
-    MODULES, Observer, run_graph, start_process, stop_processes, wait_for,
-    write_parameter_file)
+    clean_shared_memory, MODULES, Observer, run_graph, start_process, stop_processes,
+    wait_for, write_parameter_file)
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -111,6 +111,27 @@ def test_real_time_step_and_unstable_verdicts(tmp_path):
     assert no_leftovers()
 
 
+def test_ctrl_c_on_run_stops_every_process(tmp_path):
+    command = [sys.executable, '-m', 'pneu_teleop', 'run',
+               str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
+               str(tmp_path)]
+    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / 'controller.log').exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(5.0)
+    run.send_signal(signal.SIGINT)
+    _, errors = run.communicate(timeout=30)
+    assert run.returncode == 130 and 'interrupted' in errors
+    assert no_leftovers()
+
+
+# The killed-node tests run last and in a domain of their own: a SIGKILLed participant stays
+# in discovery until its lease expires, and graph counts would see it in later tests.
+KILL_DOMAIN = str(int(os.environ['ROS_DOMAIN_ID']) + 30)
+
+
 class LiveGraph:
     """The four nodes as separate processes, in real time, with an observer."""
 
@@ -122,7 +143,7 @@ class LiveGraph:
         write_parameter_file(scenario, params, {'wait_for_subscribers': 2})
         self.work = tmp_path
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=int(KILL_DOMAIN))
         self.observer = Observer(self.context)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.observer.node)
@@ -130,7 +151,7 @@ class LiveGraph:
         for name, module in MODULES.items():
             self.processes[name] = start_process(
                 [sys.executable, '-m', module, '--ros-args', '--params-file', str(params)],
-                tmp_path / f'{name}.log', dict(os.environ))
+                tmp_path / f'{name}.log', dict(os.environ, ROS_DOMAIN_ID=KILL_DOMAIN))
         self.wait(lambda: self.observer.poll_ready() and len(self.observer.states) > 500, 60.0,
                   'the graph running')
 
@@ -152,6 +173,7 @@ class LiveGraph:
 
     def close(self):
         stop_processes(self.processes)
+        clean_shared_memory()  # the killed node's Fast DDS segments
         self.executor.shutdown()
         self.observer.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
@@ -188,20 +210,4 @@ def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victi
         assert not refused.success and 'not fresh' in refused.message
     finally:
         graph.close()
-    assert no_leftovers()
-
-
-def test_ctrl_c_on_run_stops_every_process(tmp_path):
-    command = [sys.executable, '-m', 'pneu_teleop', 'run',
-               str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
-               str(tmp_path)]
-    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
-    deadline = time.monotonic() + 60
-    while not (tmp_path / 'controller.log').exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    time.sleep(5.0)
-    run.send_signal(signal.SIGINT)
-    _, errors = run.communicate(timeout=30)
-    assert run.returncode == 130 and 'interrupted' in errors
     assert no_leftovers()

@@ -307,6 +307,19 @@ class TeleopNode(Node):
         self.get_logger().info(
             'parameters changed: ' + ', '.join(f'{k}={v!r}' for k, v in changes.items()))
 
+    def decode(self, codec, data):
+        """
+        Decode a serialized input; one that cannot be read is dropped and counted.
+
+        :param codec: a codec of :mod:`pneu_teleop.nodes.wire`
+        :param data: the CDR bytes
+        :returns: the decoded tuple, or ``None``
+        """
+        decoded = codec.decode(data)
+        if decoded is None:
+            self.counters['rejected_inputs'] += 1
+        return decoded
+
     def build(self, values):
         """
         Turn resolved values into the node's configuration, with :attr:`BUILDER`.

@@ -92,11 +92,9 @@ class ControllerNode(TeleopNode):
 
         :param data: CDR bytes of a ``sensor_msgs/JointState``
         """
-        decoded = self.state_codec.decode(data)
-        if decoded is None:
-            self.counters['rejected_inputs'] += 1
-            return
-        self.take_state(decoded[0], decoded[1], decoded[2])
+        decoded = self.decode(self.state_codec, data)
+        if decoded is not None:
+            self.take_state(decoded[0], decoded[1], decoded[2])
 
     def on_state(self, message):
         """
@@ -136,11 +134,9 @@ class ControllerNode(TeleopNode):
 
         :param data: CDR bytes of a ``trajectory_msgs/JointTrajectory``
         """
-        decoded = self.codec.decode(data)
-        if decoded is None:
-            self.counters['rejected_inputs'] += 1
-            return
-        self._store_window(decoded[0], decoded[1:])
+        decoded = self.decode(self.codec, data)
+        if decoded is not None:
+            self._store_window(decoded[0], decoded[1:])
 
     def on_reference(self, message):
         """

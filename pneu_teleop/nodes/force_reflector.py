@@ -70,11 +70,9 @@ class ForceReflectorNode(TeleopNode):
 
         :param data: CDR bytes of a ``geometry_msgs/WrenchStamped``
         """
-        decoded = self.codec.decode(data)
-        if decoded is None:
-            self.counters['rejected_inputs'] += 1
-            return
-        self.reflect(decoded[0], decoded[1])
+        decoded = self.decode(self.codec, data)
+        if decoded is not None:
+            self.reflect(decoded[0], decoded[1])
 
     def on_sensor(self, message):
         """

@@ -120,9 +120,8 @@ class MasterReferenceNode(TeleopNode):
 
         :param data: CDR bytes of the plant's ``sensor_msgs/JointState``
         """
-        decoded = self.state_codec.decode(data)
+        decoded = self.decode(self.state_codec, data)
         if decoded is None:
-            self.counters['rejected_inputs'] += 1
             return
         k = sample_index(decoded[0], self.period_ns)
         if k < 0:
@@ -201,7 +200,7 @@ class MasterReferenceNode(TeleopNode):
 
         :param data: CDR bytes of a ``geometry_msgs/WrenchStamped``
         """
-        decoded = self.wrench_codec.decode(data)
+        decoded = self.decode(self.wrench_codec, data)
         if decoded is None or not self._take_feedback(decoded[1]):
             return
         if self.device:

@@ -199,11 +199,9 @@ class PlantSimulatorNode(TeleopNode):
 
         :param data: CDR bytes of a ``sensor_msgs/FluidPressure``
         """
-        decoded = self.pressure_codec.decode(data)
-        if decoded is None:
-            self.counters['rejected_inputs'] += 1
-            return
-        self.take_command(decoded[0], decoded[1])
+        decoded = self.decode(self.pressure_codec, data)
+        if decoded is not None:
+            self.take_command(decoded[0], decoded[1])
 
     def on_command(self, message):
         """
