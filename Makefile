@@ -12,7 +12,7 @@ DEMO_OUT ?= demo_results
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_PYTHON_CHECK_FIELDS ?= 1
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test lint bench bench-graph clean
 
 venv: $(STAMP)
 
@@ -36,6 +36,9 @@ lint: venv
 
 bench: venv
 	$(PY) benchmark/bench_batch.py
+
+bench-graph: venv
+	$(PY) benchmark/bench_graph.py
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build install log .pytest_cache
