@@ -337,3 +337,19 @@ def test_device_mode_publishes_one_point_and_forwards_feedback(context):
         assert node.feedback == 1.5 and node.counters['feedback_messages'] == 1
     finally:
         node.destroy_node()
+
+
+def test_start_up_without_reference_is_safe_but_not_a_fault(context):
+    node = ControllerNode(context=context, parameter_overrides=overrides(
+        state_timeout=0.02, reference_timeout=0.02))
+    try:
+        node.on_state(state(0))
+        assert node.last_answer[1] == 0.0  # vent while no reference has ever arrived
+        time.sleep(0.05)
+        node.on_watchdog()
+        assert not node.fault and node.counters['waiting_for_reference'] == 1
+        node.on_reference(reference(1))
+        node.on_state(state(1))
+        assert node.last_answer[1] != 0.0  # running
+    finally:
+        node.destroy_node()

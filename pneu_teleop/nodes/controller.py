@@ -11,6 +11,8 @@ Safety (DESIGN, issue 3):
 
 - a malformed or non-finite state or reference is dropped and counted
   (``rejected_inputs``), never used;
+- until a state and a reference have both arrived once, states are answered with the safe
+  command (start-up, not a fault; counted as ``waiting_for_reference``);
 - a state older than ``state_timeout`` or a reference older than ``reference_timeout``
   (wall clock, checked at 200 Hz; ``lockstep_timeout`` for both in lockstep, where sim time
   may legitimately pause), or a computed command that is not finite, latches a fault:
@@ -55,7 +57,8 @@ class ControllerNode(TeleopNode):
         self.lockstep = self.values['lockstep']
         self.controller = Controller(self.config)
         self.loop = LoopStats(self.period, self.values['stats_window'])
-        self.counters.update(unpaired_references=0, faults=0, duplicate_states=0)
+        self.counters.update(unpaired_references=0, faults=0, duplicate_states=0,
+                             waiting_for_reference=0)
         self.references = StampedBuffer(64)
         self.pending_state = None
         self.last_answer = None
@@ -167,6 +170,11 @@ class ControllerNode(TeleopNode):
                 return  # wait for the window of this very sample
             newest = self.references.newest()
             if newest is None and not self.fault:
+                # start-up, no reference yet: the safe command, not a fault
+                self.pending_state = None
+                self.counters['waiting_for_reference'] += 1
+                self.last_answer = (stamp, self.safe_command(), self.controller.estimate)
+                self._publish(*self.last_answer)
                 return
             if newest is not None:
                 window = _aligned(newest[1], stamp - newest[0], self.period_ns)
@@ -223,6 +231,8 @@ class ControllerNode(TeleopNode):
         self._publish(stamp, self.safe_command(), self.controller.estimate)
 
     def _stale(self):
+        if self.last_state_time is None or self.last_reference_time is None:
+            return ''  # start-up: nothing to go stale yet (states get the safe command)
         now = self.monotonic()
         state_timeout, reference_timeout = self.values['state_timeout'], \
             self.values['reference_timeout']
@@ -233,9 +243,6 @@ class ControllerNode(TeleopNode):
         if self.last_reference_time is not None and \
                 now - self.last_reference_time > reference_timeout:
             return f'reference stale for {now - self.last_reference_time:.3f} s'
-        if self.pending_state is not None and self.last_reference_time is None and \
-                now - self.last_state_time > reference_timeout:
-            return 'no reference received'
         return ''
 
     def on_watchdog(self):
