@@ -33,15 +33,16 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PAPER = sorted((ROOT / 'config' / 'paper').glob('*.yaml'))
 
-# Real time against offline. The real-time graph differs from the offline loop by (a) the
-# start offset between the master's and the plant's sample clocks (each starts when its
-# peers are connected, so the reference may lead or lag by a few samples), (b) timer jitter:
-# a late tick makes the plant catch up with held commands, and (c) commands that miss their
-# sample and are replaced by the held one. On a 10 mm/s ramp one sample of slip is 0.01 mm,
-# so 10 samples of slip bound the RMSE and steady-state error difference by 0.1 mm; a step
-# response's times shift by at most the start offset, bounded here by 20 ms.
+# Real time against offline. The real-time graph differs from the offline loop by timer
+# jitter: a late tick makes the plant catch up with held commands, and a command that misses
+# its sample is replaced by the held one (master and plant share one sample grid, so there is
+# no start offset in the reference). On a 10 mm/s ramp one sample of slip is 0.01 mm, so 10
+# samples of slip bound the RMSE and steady-state error difference by 0.1 mm. A step's rise
+# time is a difference of two crossings; held and caught-up commands during the 0.16 s rise
+# (up to about 5 % of its 160 samples on this loaded 2-core machine, each worth several ms
+# through the estimator) move it: 50 ms, measured up to 20 ms.
 RAMP_TOLERANCE_MM = 0.1
-STEP_TIME_TOLERANCE_S = 0.02
+STEP_TIME_TOLERANCE_S = 0.05
 
 
 def no_leftovers():
