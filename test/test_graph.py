@@ -128,15 +128,16 @@ def test_ctrl_c_on_run_stops_every_process(tmp_path):
     assert no_leftovers()
 
 
-# The killed-node tests run last and in a domain of their own: a SIGKILLed participant stays
+# The killed-node tests run last, each in a domain of its own: a SIGKILLed participant stays
 # in discovery until its lease expires, and graph counts would see it in later tests.
-KILL_DOMAIN = str(int(os.environ['ROS_DOMAIN_ID']) + 30)
+KILL_DOMAINS = {'master_reference': int(os.environ['ROS_DOMAIN_ID']) + 30,
+                'plant_simulator': int(os.environ['ROS_DOMAIN_ID']) + 31}
 
 
 class LiveGraph:
     """The four nodes as separate processes, in real time, with an observer."""
 
-    def __init__(self, tmp_path):
+    def __init__(self, tmp_path, domain):
         scenario = with_overrides(
             load_scenario(ROOT / 'config' / 'teleop.yaml'),
             ['controller.state_timeout=0.05', 'controller.reference_timeout=0.05'])
@@ -144,7 +145,7 @@ class LiveGraph:
         write_parameter_file(scenario, params, {'wait_for_subscribers': 2})
         self.work = tmp_path
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=int(KILL_DOMAIN))
+        rclpy.init(context=self.context, domain_id=domain)
         self.observer = Observer(self.context)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.observer.node)
@@ -152,9 +153,20 @@ class LiveGraph:
         for name, module in MODULES.items():
             self.processes[name] = start_process(
                 [sys.executable, '-m', module, '--ros-args', '--params-file', str(params)],
-                tmp_path / f'{name}.log', dict(os.environ, ROS_DOMAIN_ID=KILL_DOMAIN))
-        self.wait(lambda: self.observer.poll_ready() and len(self.observer.states) > 500, 60.0,
-                  'the graph running')
+                tmp_path / f'{name}.log', dict(os.environ, ROS_DOMAIN_ID=str(domain)))
+        self.wait(lambda: self.observer.poll_ready() and len(self.observer.states) > 500
+                  and self.observer.references, 60.0, 'the graph running')
+
+    def running(self):
+        """Tell whether the loop runs: states, references and non-zero commands flowing."""
+        observer = self.observer
+        return (observer.poll_ready() and len(observer.states) > 500 and observer.references
+                and observer.command_log and observer.command_log[-1][1] != 0.0)
+
+    def settle(self, seconds):
+        """Keep the observer spinning for a while."""
+        until = time.monotonic() + seconds
+        self.wait(lambda: time.monotonic() >= until, seconds + 5.0, 'the settling time')
 
     def wait(self, done, timeout, what):
         wait_for(self.executor, {}, self.work, done, timeout, what)
@@ -193,8 +205,15 @@ def first_safe_command_after(log, start):
 
 @pytest.mark.parametrize('victim', ['master_reference', 'plant_simulator'])
 def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victim):
-    graph = LiveGraph(tmp_path)
+    graph = LiveGraph(tmp_path, KILL_DOMAINS[victim])
     try:
+        if not graph.running():
+            # a stall of this loaded machine during start-up may have latched a fault
+            # (/diagnostics says so within a second): clear it, so the test is about the kill
+            graph.settle(1.5)
+            if controller_fault(graph) != 'none':
+                assert graph.reset().success
+            graph.wait(graph.running, 10.0, 'the loop running')
         assert graph.observer.command_log[-1][1] != 0.0  # insertion under way
         killed = graph.kill(victim)
         graph.wait(lambda: first_safe_command_after(graph.observer.command_log, killed), 2.0,
@@ -203,7 +222,7 @@ def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victi
         # timeout 50 ms + watchdog period 5 ms + delivery
         assert reaction < 0.05 + 0.005 + 0.05, reaction
         graph.wait(lambda: controller_fault(graph) != 'none', 3.0, 'the fault on /diagnostics')
-        time.sleep(0.2)
+        graph.settle(0.4)  # spinning: commands keep arriving and are logged
         values = [value for arrived, value in graph.observer.command_log
                   if arrived > killed + 0.15]
         assert values and all(value == 0.0 for value in values)  # stays safe: latched
