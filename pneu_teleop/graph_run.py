@@ -143,37 +143,38 @@ class Observer:
         self.ready_since = None
         self.state_codec, self.pressure_codec = StateCodec(), PressureCodec()
         self.wrench_codec = WrenchCodec()
-        node.create_subscription(FluidPressure, TOPICS['command'], self._on_command, RECORD_QOS,
-                                 raw=True)
-        node.create_subscription(WrenchStamped, TOPICS['estimate'], self._on_estimate,
-                                 RECORD_QOS, raw=True)
+        self.recorded = [
+            node.create_subscription(FluidPressure, TOPICS['command'], self._on_command,
+                                     RECORD_QOS, raw=True),
+            node.create_subscription(WrenchStamped, TOPICS['estimate'], self._on_estimate,
+                                     RECORD_QOS, raw=True)]
         self.codec = WindowCodec(1, 1)
-        node.create_subscription(JointTrajectory, TOPICS['reference'], self._on_reference,
-                                 RECORD_QOS, raw=True)
-        node.create_subscription(WrenchStamped, TOPICS['feedback'], self._on_feedback,
-                                 RECORD_QOS, raw=True)
-        node.create_subscription(WrenchStamped, TOPICS['force'], self._on_force, RECORD_QOS,
-                                 raw=True)
+        self.recorded.append(node.create_subscription(
+            JointTrajectory, TOPICS['reference'], self._on_reference, RECORD_QOS, raw=True))
+        self.recorded.append(node.create_subscription(
+            WrenchStamped, TOPICS['feedback'], self._on_feedback, RECORD_QOS, raw=True))
+        self.recorded.append(node.create_subscription(
+            WrenchStamped, TOPICS['force'], self._on_force, RECORD_QOS, raw=True))
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
 
-    RECORDED = ('command', 'estimate', 'reference', 'feedback', 'force')
     SETTLE = 0.3
 
     def poll_ready(self):
         """
-        Subscribe to the state once every other recorded publisher is discovered.
+        Subscribe to the state once every other recorded subscription is matched.
 
-        The plant starts when its state has enough subscribers, this one included; holding
-        this subscription back until the observer sees the controller's, master's and
-        reflector's publishers (plus a settling time for matching) means no sample is
-        published before the observer can receive it. Discovery between two processes can
-        otherwise lag by one announcement period (about 3 s here).
+        The plant starts when its state has enough matched subscribers, this one included;
+        holding this subscription back until the observer's other subscriptions are matched
+        to the controller's, master's and reflector's publishers (plus a settling time) means
+        no sample is published before the observer can receive it. Discovery between two
+        processes can otherwise lag by one announcement period (about 3 s here), and a
+        discovered endpoint is not yet a matched one.
 
         :returns: True once subscribed
         """
         if self.state_subscription is not None:
             return True
-        if all(self.node.count_publishers(TOPICS[name]) >= 1 for name in self.RECORDED):
+        if all(subscription.get_publisher_count() >= 1 for subscription in self.recorded):
             now = time.monotonic()
             self.ready_since = self.ready_since or now
             if now - self.ready_since >= self.SETTLE:
@@ -197,7 +198,7 @@ class Observer:
         decoded = self.pressure_codec.decode(data)
         if decoded is not None:
             self.commands[decoded[0]] = decoded[1]
-            self.command_log.append((time.monotonic(), decoded[1]))
+            self.command_log.append((time.monotonic(), decoded[1], decoded[0]))
 
     def _on_estimate(self, data):
         decoded = self.wrench_codec.decode(data)

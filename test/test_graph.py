@@ -171,11 +171,19 @@ class LiveGraph:
     def wait(self, done, timeout, what):
         wait_for(self.executor, {}, self.work, done, timeout, what)
 
+    def lag(self):
+        """How far behind the wall clock the newest observed state is (s)."""
+        newest = max(self.observer.states)
+        return (self.observer.node.get_clock().now().nanoseconds - newest) * 1e-9
+
     def kill(self, name):
+        """SIGKILL a node once the observer is caught up; return (monotonic, wall ns)."""
+        self.wait(lambda: self.lag() < 0.02, 10.0, 'the observer to catch up')
         process = self.processes.pop(name)
         os.killpg(process.pid, signal.SIGKILL)
+        killed = (time.monotonic(), self.observer.node.get_clock().now().nanoseconds)
         process.wait()
-        return time.monotonic()
+        return killed
 
     def reset(self):
         client = self.observer.node.create_client(Trigger, '/controller/reset_fault')
@@ -197,10 +205,16 @@ def controller_fault(graph):
 
 
 def first_safe_command_after(log, start):
-    for arrived, value in log:
+    for arrived, value, _ in log:
         if arrived >= start and value == 0.0:
             return arrived
     return None
+
+
+def first_safe_stamp_after(log, start_ns):
+    """Return the stamp (the state it answers) of the first safe command after start."""
+    stamps = [stamp for _, value, stamp in log if value == 0.0 and stamp >= start_ns]
+    return min(stamps) if stamps else None
 
 
 @pytest.mark.parametrize('victim', ['master_reference', 'plant_simulator'])
@@ -215,15 +229,26 @@ def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victi
                 assert graph.reset().success
             graph.wait(graph.running, 10.0, 'the loop running')
         assert graph.observer.command_log[-1][1] != 0.0  # insertion under way
-        killed = graph.kill(victim)
-        graph.wait(lambda: first_safe_command_after(graph.observer.command_log, killed), 2.0,
-                   'the safe command')
-        reaction = first_safe_command_after(graph.observer.command_log, killed) - killed
+        killed, killed_ns = graph.kill(victim)
+        log = graph.observer.command_log
+        if victim == 'plant_simulator':
+            graph.wait(lambda: first_safe_command_after(log, killed), 2.0, 'the safe command')
+        else:
+            graph.wait(lambda: first_safe_stamp_after(log, killed_ns), 2.0, 'the safe command')
+        if victim == 'plant_simulator':
+            # no more states: the safe command is the watchdog's, measured on arrival (the
+            # observer was caught up at the kill, and the traffic has all but stopped)
+            reaction = first_safe_command_after(graph.observer.command_log, killed) - killed
+        else:
+            # the plant still runs: the first state answered with the safe command tells when
+            # the controller reacted, whatever the observer's own delay
+            reaction = (first_safe_stamp_after(graph.observer.command_log, killed_ns)
+                        - killed_ns) * 1e-9
         # timeout 50 ms + watchdog period 5 ms + delivery
         assert reaction < 0.05 + 0.005 + 0.05, reaction
         graph.wait(lambda: controller_fault(graph) != 'none', 3.0, 'the fault on /diagnostics')
         graph.settle(0.4)  # spinning: commands keep arriving and are logged
-        values = [value for arrived, value in graph.observer.command_log
+        values = [value for arrived, value, _ in graph.observer.command_log
                   if arrived > killed + 0.15]
         assert values and all(value == 0.0 for value in values)  # stays safe: latched
         refused = graph.reset()

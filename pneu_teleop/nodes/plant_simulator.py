@@ -75,8 +75,8 @@ class PlantSimulatorNode(TeleopNode):
             if self.lockstep else None
         # raw: messages are packed and unpacked by pneu_teleop.nodes.wire, much faster than
         # rclpy's Python message objects; the bytes on the wire are the standard CDR
-        self.create_subscription(FluidPressure, TOPICS['command'], self.on_command_bytes,
-                                 CONTROL_QOS, raw=True)
+        self.command_sub = self.create_subscription(
+            FluidPressure, TOPICS['command'], self.on_command_bytes, CONTROL_QOS, raw=True)
         if self.lockstep:
             self.create_timer(0.01, self.on_lockstep_watchdog, clock=self.steady)
         else:
@@ -99,11 +99,11 @@ class PlantSimulatorNode(TeleopNode):
         """
         Tell whether the peers have been there for PEER_SETTLE seconds.
 
-        Discovery shows an endpoint before the reliable data path to it is matched, so a
-        sample published at once could be lost.
+        Even matched, a reliable path may need a moment before the first sample is safe.
         """
-        present = (self.count_subscribers(TOPICS['state']) >= self.values['wait_for_subscribers']
-                   and self.count_publishers(TOPICS['command']) >= 1)
+        # matched endpoints, not merely discovered ones (nor ghosts of killed processes)
+        present = (self.state_pub.get_subscription_count() >= self.values['wait_for_subscribers']
+                   and self.command_sub.get_publisher_count() >= 1)
         now = self.monotonic()
         if not present:
             self.peers_since = None
