@@ -34,7 +34,8 @@ from pneu_teleop.core.controllers import Controller
 from pneu_teleop.nodes.common import (
     CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, StampedBuffer,
     TeleopNode, TOPICS)
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.nodes.wire import (
+    PressureCodec, StateCodec, window_from_message, WindowCodec, WrenchCodec)
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -147,11 +148,11 @@ class ControllerNode(TeleopNode):
 
         :param message: ``trajectory_msgs/JointTrajectory``
         """
-        window = _parse_reference(message)
-        if window is None:
+        decoded = window_from_message(message)
+        if decoded is None:
             self.counters['rejected_inputs'] += 1
             return
-        self._store_window(stamp_ns(message.header.stamp), window)
+        self._store_window(decoded[0], decoded[1:])
 
     def _store_window(self, stamp, window):
         if not finite(*window[0], *window[1], *window[2]):
@@ -335,26 +336,6 @@ def _parse_state(message):
     if not finite(x1, x2):
         return None
     return x1, x2
-
-
-def _parse_reference(message):
-    """Return (x1D list, x2D list, x3D list) from a well-formed, finite window, else None."""
-    names = list(message.joint_names)
-    if names and names != [JOINT]:
-        return None
-    if not message.points:
-        return None
-    window = ([], [], [])
-    for point in message.points:
-        if len(point.positions) < 1:
-            return None
-        values = (point.positions[0], point.velocities[0] if len(point.velocities) else 0.0,
-                  point.accelerations[0] if len(point.accelerations) else 0.0)
-        if not finite(*values):
-            return None
-        for column, value in zip(window, values):
-            column.append(value)
-    return window
 
 
 def main(args=None):

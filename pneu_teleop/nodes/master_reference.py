@@ -23,7 +23,6 @@ publishes one point.
 device mode it is forwarded to ``device_force_topic``.
 """
 
-from builtin_interfaces.msg import Duration as DurationMessage
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reference_config
@@ -58,11 +57,9 @@ class MasterReferenceNode(TeleopNode):
         self.started_ns = None
         self.reference = None if self.device else Reference(self.config)
         points = 1 if self.device else self.config.preview_steps + 1
-        self.message = JointTrajectory(joint_names=[JOINT])
-        self.message.points = [
-            JointTrajectoryPoint(positions=[0.0], velocities=[0.0], accelerations=[0.0],
-                                 time_from_start=_duration(i * self.period_ns))
-            for i in range(points)]
+        if self.device:  # one point, as a message; scripted windows go out as packed CDR
+            self.message = JointTrajectory(joint_names=[JOINT], points=[JointTrajectoryPoint(
+                positions=[0.0], velocities=[0.0], accelerations=[0.0])])
         self.codec = WindowCodec(points, self.period_ns)
         self.reference_pub = self.create_publisher(JointTrajectory, TOPICS['reference'],
                                                    PUBLISH_QOS)
@@ -233,11 +230,6 @@ class MasterReferenceNode(TeleopNode):
         values.update(self.loop.summary())
         values.update(force_feedback_n=self.feedback, trajectory=self.values['trajectory'])
         return values
-
-
-def _duration(nanoseconds):
-    seconds, nanos = divmod(int(nanoseconds), 1_000_000_000)
-    return DurationMessage(sec=seconds, nanosec=nanos)
 
 
 def main(args=None):

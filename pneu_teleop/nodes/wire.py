@@ -146,18 +146,30 @@ class WindowCodec:
             message = deserialize_message(data, JointTrajectory)
         except (RuntimeError, ValueError, TypeError):
             return None  # not a JointTrajectory: the caller counts it as rejected
-        names = list(message.joint_names)
-        if (names and names != [JOINT]) or not message.points:
+        return window_from_message(message)
+
+
+def window_from_message(message):
+    """
+    Read a reference window from a ``JointTrajectory`` message.
+
+    :param message: the message
+    :returns: (stamp ns, x1D, x2D, x3D) lists, or ``None`` when it is not a window of joint
+        ``insertion`` (no points, a point without a position, another joint); missing
+        velocities and accelerations read as 0
+    """
+    names = list(message.joint_names)
+    if (names and names != [JOINT]) or not message.points:
+        return None
+    x1, x2, x3 = [], [], []
+    for point in message.points:
+        if len(point.positions) < 1:
             return None
-        x1, x2, x3 = [], [], []
-        for point in message.points:
-            if len(point.positions) < 1:
-                return None
-            x1.append(point.positions[0])
-            x2.append(point.velocities[0] if len(point.velocities) else 0.0)
-            x3.append(point.accelerations[0] if len(point.accelerations) else 0.0)
-        stamp = message.header.stamp
-        return stamp.sec * 1_000_000_000 + stamp.nanosec, x1, x2, x3
+        x1.append(point.positions[0])
+        x2.append(point.velocities[0] if len(point.velocities) else 0.0)
+        x3.append(point.accelerations[0] if len(point.accelerations) else 0.0)
+    stamp = message.header.stamp
+    return stamp.sec * 1_000_000_000 + stamp.nanosec, x1, x2, x3
 
 
 def _header(layout):
