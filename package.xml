@@ -26,6 +26,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- bags: the mcap writer and reader, and the rosbags type store (pip: requirements.txt) -->
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-rosbags</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -15,6 +15,8 @@ EXECUTABLES = {
     'controller': 'pneu_teleop.nodes.controller:main',
     'force_reflector': 'pneu_teleop.nodes.force_reflector:main',
     'graph': 'pneu_teleop.nodes.graph:main',
+    'recorder': 'pneu_teleop.nodes.recorder:main',
+    'replay': 'pneu_teleop.nodes.replay:main',
 }
 
 setup(

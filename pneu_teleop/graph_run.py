@@ -12,8 +12,6 @@ in lockstep the master) subscribe to its state. The run ends after the scenario'
 killed and its Fast DDS shared-memory files are cleaned.
 """
 
-import bisect
-from dataclasses import dataclass, field
 import os
 import pathlib
 import signal
@@ -24,12 +22,10 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-import numpy as np
-from pneu_teleop.core.metrics import compute_metrics
 from pneu_teleop.core.parameters import NODES, SHARED
-from pneu_teleop.core.simulation import Trajectories
 from pneu_teleop.nodes.common import RECORD_QOS, TOPICS
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.runs import assemble, GraphRun, RunSamples  # noqa: F401 GraphRun re-exported
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
@@ -46,46 +42,6 @@ STOP_FIRST = ('plant_simulator',)
 
 class GraphError(RuntimeError):
     """The graph did not start, did not finish, or left something behind."""
-
-
-@dataclass
-class GraphRun:
-    """
-    What a run of the graph did.
-
-    ``x1``, ``x2``, ``command``, ``estimate``, ``x1_ref`` are per sample (lockstep: sample k
-    at index k); ``time`` is from the master's start (real time) or sim time (lockstep).
-    """
-
-    time: np.ndarray
-    x1_ref: np.ndarray
-    x1: np.ndarray
-    x2: np.ndarray
-    command: np.ndarray
-    estimate: np.ndarray
-    metrics: dict
-    timing: dict
-    missing: dict = field(default_factory=dict)
-    exit_codes: dict = field(default_factory=dict)
-    cpu_percent: dict = field(default_factory=dict)
-    applied: np.ndarray = None
-    force: np.ndarray = None
-    speed: float = None
-
-    def trajectories(self):
-        """
-        Return the run as :class:`~pneu_teleop.core.simulation.Trajectories` (for plots).
-
-        The plant's effort A u_applied is stored in state k after the sample it acted over,
-        so ``applied`` is shifted back by one sample; ``disturbance`` is the force sensor.
-
-        :returns: the trajectories (x2D is not observed and is NaN)
-        """
-        applied = np.append(self.applied[1:], np.nan)
-        return Trajectories(time=self.time, x1_ref=self.x1_ref,
-                            x2_ref=np.full_like(self.x1, np.nan), x1=self.x1, x2=self.x2,
-                            command=self.command, applied=applied, disturbance=self.force,
-                            estimate=self.estimate, delay=np.full_like(self.x1, np.nan))
 
 
 def write_parameter_file(scenario, path, extra, node_extra=None):
@@ -130,14 +86,14 @@ class Observer:
 
     def __init__(self, context):
         self.node = rclpy.create_node('pneu_teleop_run_observer', context=context)
-        self.states = {}
-        self.commands = {}
-        self.estimates = {}
-        self.references = []
+        self.samples = RunSamples()
+        self.states = self.samples.states
+        self.commands = self.samples.commands
+        self.estimates = self.samples.estimates
+        self.references = self.samples.references
+        self.forces = self.samples.forces
         self.command_log = []
-        self.forces = {}
         self.diagnostics = {}
-        self.feedback = 0
         node = self.node
         self.state_subscription = None
         self.ready_since = None
@@ -211,7 +167,9 @@ class Observer:
             self.references.append((decoded[0], list(decoded[1])))
 
     def _on_feedback(self, data):
-        self.feedback += 1
+        decoded = self.wrench_codec.decode(data)
+        if decoded is not None:
+            self.samples.feedback[decoded[0]] = decoded[1]
 
     def _on_diagnostics(self, message):
         for status in message.status:
@@ -333,7 +291,6 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
                                             work / f'{name}.log', env)
         wait_for(executor, processes, work, lambda: observer.poll_ready() and observer.states,
                  startup_timeout, 'the first state')
-        first = min(observer.states)
         cpu_start = {name: cpu_seconds(p.pid) for name, p in processes.items()}
         own_start = time.process_time()
         wall_start = time.monotonic()
@@ -365,7 +322,9 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         executor.shutdown()
         observer.node.destroy_node()
         rclpy.try_shutdown(context=context)
-    run = _assemble(scenario, observer, lockstep, samples, first, codes)
+    run = assemble(scenario, observer.samples, lockstep, duration)
+    run.timing = dict(observer.diagnostics)
+    run.exit_codes = codes
     run.cpu_percent = cpu
     run.speed = speed
     return run
@@ -385,53 +344,3 @@ def wait_for(executor, processes, work, done, timeout, what):
                              f'(logs in {work})')
         # with a timeout: this rclpy's EventsExecutor would block for good without one
         executor.spin_until_future_complete(_NEVER, timeout_sec=0.05)
-
-
-def _assemble(scenario, observer, lockstep, samples, first, codes):
-    period_ns = round(scenario.sample_period * 1e9)
-    missing = {}
-    if lockstep:
-        stamps = [k * period_ns for k in range(samples)]
-        time_axis = np.arange(samples) * scenario.sample_period
-        origin = 0
-    else:
-        stamps = sorted(s for s in observer.states
-                        if s - first < round(scenario.reference.duration * 1e9))
-        origin = min(r[0] for r in observer.references) if observer.references else first
-        time_axis = (np.array(stamps, dtype=np.int64) - origin) * 1e-9
-    blank = (np.nan, np.nan, np.nan)
-    x1 = np.array([observer.states.get(s, blank)[0] for s in stamps])
-    x2 = np.array([observer.states.get(s, blank)[1] for s in stamps])
-    applied = np.array([observer.states.get(s, blank)[2] for s in stamps]) / \
-        scenario.plant.piston_area
-    force = np.array([observer.forces.get(s, np.nan) for s in stamps])
-    command = np.array([observer.commands.get(s, np.nan) for s in stamps])
-    estimate = np.array([observer.estimates.get(s, np.nan) for s in stamps])
-    x1_ref = _reference_at(observer.references, stamps, period_ns)
-    for name, values in (('state', x1), ('command', command), ('estimate', estimate),
-                         ('reference', x1_ref)):
-        count = int(np.count_nonzero(np.isnan(values)))
-        if count:
-            missing[name] = count
-    reference = scenario.reference
-    keep = ~np.isnan(x1_ref) & ~np.isnan(x1)
-    metrics = compute_metrics(time_axis[keep], x1_ref[keep], x1[keep], reference.start_time,
-                              reference.trajectory, reference.amplitude,
-                              reference.sample_period)
-    return GraphRun(time_axis, x1_ref, x1, x2, command, estimate, metrics,
-                    dict(observer.diagnostics), missing, codes, applied=applied, force=force)
-
-
-def _reference_at(references, stamps, period_ns):
-    """x1D at each state stamp: the newest window at or before it, indexed by the lag."""
-    references = sorted(references, key=lambda item: item[0])
-    starts = [item[0] for item in references]
-    values = np.full(len(stamps), np.nan)
-    for index, stamp in enumerate(stamps):
-        position = bisect.bisect_right(starts, stamp + period_ns // 2) - 1
-        if position < 0:
-            continue
-        start, window = references[position]
-        offset = max(0, (stamp - start + period_ns // 2) // period_ns)
-        values[index] = window[min(offset, len(window) - 1)]
-    return values

@@ -211,10 +211,10 @@ def _section_node(section, source):
     if section == P.SHARED:
         return P.SHARED
     name = section[1:] if section.startswith('/') else section
-    if name in P.NODES:
+    if name in P.NODES + P.TOOL_NODES:
         return name
     raise ConfigError(f'{source}: unknown node section {section!r} '
-                      f'(known: /**, {", ".join(P.NODES)})')
+                      f'(known: /**, {", ".join(P.NODES + P.TOOL_NODES)})')
 
 
 def parse_override(text):
@@ -252,7 +252,7 @@ def load_scenario(path=None, overrides=(), sections=None):
     source = str(path) if path is not None else '<defaults>'
     if sections is None:
         sections = read_parameter_file(path) if path is not None else {}
-    given = {node: {} for node in (P.SHARED,) + P.NODES}
+    given = {node: {} for node in (P.SHARED,) + P.NODES + P.TOOL_NODES}
     for section, params in sections.items():
         given[_section_node(section, source)].update(params)
     return _scenario(_overridden(given, overrides), source)
@@ -319,7 +319,7 @@ def resolve_values(given, source):
         if spec is not None:
             shared[name] = _checked(spec, value, source, P.SHARED)
     values = {}
-    for node in P.NODES:
+    for node in P.NODES + tuple(n for n in P.TOOL_NODES if n in given):
         specs = P.node_specs(node)
         own = given.get(node, {})
         for name in own:
@@ -487,3 +487,74 @@ def reflector_config(node_values, source=''):
     :returns: the configuration
     """
     return _build(ReflectorConfig, node_values)
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's settings (see the parameter table)."""
+
+    output: str
+    topics: tuple
+    start_topic: str
+    start_timeout: float
+    flush_period: float
+    chunk_size: int
+    compression: str
+    drain_period: float
+    scenario_file: str
+
+
+def recorder_config(node_values, source=''):
+    """
+    Build a :class:`RecorderConfig` and check the rules that span its parameters.
+
+    :param node_values: the recorder's resolved parameters
+    :param source: what to name in error messages
+    :returns: the configuration
+    :raises ConfigError: a topic name is not absolute, or start_topic is not recorded
+    """
+    prefix = f'{source}: ' if source else ''
+    topics = tuple(node_values['topics'])
+    if not topics:
+        raise ConfigError(f'{prefix}recorder.topics: must name at least one topic')
+    for topic in topics:
+        if not topic.startswith('/') or len(set(topics)) != len(topics):
+            raise ConfigError(f'{prefix}recorder.topics: names must be absolute (start with '
+                              f'"/") and distinct, got {list(topics)}')
+    start = node_values['start_topic']
+    if start and start not in topics:
+        raise ConfigError(f'{prefix}recorder.start_topic: {start!r} must be one of the '
+                          f'recorded topics (or empty)')
+    if node_values['drain_period'] > node_values['flush_period']:
+        raise ConfigError(f'{prefix}recorder.drain_period: must not exceed flush_period '
+                          f'({node_values["drain_period"]} > {node_values["flush_period"]})')
+    return _build(RecorderConfig, node_values, topics=topics)
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """The replay node's settings (see the parameter table)."""
+
+    bag: str
+    rate: float
+    topics: tuple
+    loop: bool
+    clock: bool
+    clock_period: float
+    wait_for_subscribers: int
+    start_delay: float
+
+
+def replay_config(node_values, source=''):
+    """
+    Build a :class:`ReplayConfig`.
+
+    :param node_values: the replay node's resolved parameters
+    :param source: what to name in error messages
+    :returns: the configuration
+    :raises ConfigError: when no bag is given
+    """
+    prefix = f'{source}: ' if source else ''
+    if not node_values['bag']:
+        raise ConfigError(f'{prefix}replay.bag: the bag directory to replay is required')
+    return _build(ReplayConfig, node_values, topics=tuple(node_values['topics']))

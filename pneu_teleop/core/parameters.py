@@ -23,6 +23,7 @@ INTEGER = 'integer'
 BOOL = 'bool'
 STRING = 'string'
 DOUBLE_ARRAY = 'double[]'
+STRING_ARRAY = 'string[]'
 
 INF = math.inf
 
@@ -33,6 +34,11 @@ PLANT = 'plant_simulator'
 MASTER = 'master_reference'
 REFLECTOR = 'force_reflector'
 NODES = (MASTER, PLANT, CONTROLLER, REFLECTOR)
+RECORDER = 'recorder'
+REPLAY = 'replay'
+# nodes around the loop: they may have sections in a scenario file, but are no part of
+# the scenario's numerics
+TOOL_NODES = (RECORDER, REPLAY)
 
 CONTROLLER_MODES = ('baseline', 'adaptive', 'predictive', 'adaptive_predictive')
 PREDICTOR_INPUTS = ('control_law', 'issued')
@@ -41,6 +47,11 @@ DELAY_MODES = ('fixed', 'random')
 REFLECTOR_SOURCES = ('sensor', 'estimate')
 SAFE_MODES = ('vent', 'hold')
 EXECUTORS = ('events', 'single_threaded', 'multi_threaded')
+COMPRESSIONS = ('none', 'zstd', 'lz4')
+# DESIGN section 3 without /clock, plus /parameter_events (the run's parameter changes)
+RECORDED_TOPICS = ['/master/reference', '/slave/joint_states', '/slave/pressure_command',
+                   '/slave/force', '/controller/disturbance_estimate',
+                   '/master/force_feedback', '/diagnostics', '/parameter_events']
 
 MAX_DELAY_STEPS = 1000
 
@@ -141,6 +152,11 @@ def _check_type(spec, value):
         if not isinstance(value, str):
             raise ConfigError(f'expects a string, got {value!r}')
         return value
+    if spec.kind == STRING_ARRAY:
+        if not isinstance(value, (list, tuple)) or any(not isinstance(item, str)
+                                                       for item in value):
+            raise ConfigError(f'expects a list of strings, got {value!r}')
+        return list(value)
     if not isinstance(value, (list, tuple)) or any(
             isinstance(item, bool) or not isinstance(item, float) for item in value):
         raise ConfigError(f'expects a list of doubles (e.g. [0.01, 0.02]), got {value!r}')
@@ -322,12 +338,63 @@ REFLECTOR_PARAMS = (
        **_POSITIVE),
 )
 
+RECORDER_PARAMS = (
+    _p('output', STRING, '', '',
+       'Bag directory to create (never overwritten); empty: pneu_teleop_<date>_<time> in '
+       'the working directory', read_only=True),
+    _p('topics', STRING_ARRAY, list(RECORDED_TOPICS), '',
+       'Topics to record (the type of each is discovered from its publishers)',
+       read_only=True),
+    _p('start_topic', STRING, '/slave/joint_states', '',
+       'Subscribed last, once every other topic has a publisher (or after start_timeout): '
+       'the plant starts on its subscribers, so nothing is missed; empty: all at once',
+       read_only=True),
+    _p('start_timeout', DOUBLE, 10.0, 's',
+       'Longest wait for the other topics before subscribing to start_topic anyway',
+       read_only=True, **_NON_NEGATIVE),
+    _p('flush_period', DOUBLE, 0.05, 's',
+       'Chunk close and flush period: a killed recorder loses at most this much data',
+       low=0.005, high=1.0, read_only=True),
+    _p('chunk_size', INTEGER, 1048576, 'bytes',
+       'A chunk is closed at this size even between flushes', low=1024, high=1 << 30,
+       read_only=True),
+    _p('compression', STRING, 'none', '', 'Chunk compression', choices=COMPRESSIONS,
+       read_only=True),
+    _p('drain_period', DOUBLE, 0.005, 's',
+       'How often received messages are taken from the middleware and written',
+       low=0.001, high=0.1, read_only=True),
+    _p('scenario_file', STRING, '', '',
+       'Parameter file stored in the bag (empty: the --params-file of this process)',
+       read_only=True),
+)
+
+REPLAY_PARAMS = (
+    _p('bag', STRING, '', '', 'Bag directory to replay', read_only=True),
+    _p('rate', DOUBLE, 1.0, '', 'Replay speed (2.0: twice as fast)', **_POSITIVE),
+    _p('topics', STRING_ARRAY, [], '',
+       'Topics to replay (empty: every topic but /parameter_events and /clock)',
+       read_only=True),
+    _p('loop', BOOL, False, '', 'Start again at the end', read_only=True),
+    _p('clock', BOOL, True, '', 'Publish /clock (bag time) for use_sim_time nodes',
+       read_only=True),
+    _p('clock_period', DOUBLE, 0.01, 's', 'Period of /clock', low=0.001, high=1.0,
+       read_only=True),
+    _p('wait_for_subscribers', INTEGER, 0, '',
+       'Start once every replayed topic has this many matched subscribers', low=0,
+       high=100, read_only=True),
+    _p('start_delay', DOUBLE, 0.5, 's',
+       'Pause between the publishers being matched and the first message',
+       read_only=True, **_NON_NEGATIVE),
+)
+
 TABLE = {
     SHARED: SHARED_PARAMS,
     CONTROLLER: CONTROLLER_PARAMS,
     PLANT: PLANT_PARAMS,
     MASTER: MASTER_PARAMS,
     REFLECTOR: REFLECTOR_PARAMS,
+    RECORDER: RECORDER_PARAMS,
+    REPLAY: REPLAY_PARAMS,
 }
 
 

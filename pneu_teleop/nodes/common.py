@@ -70,6 +70,7 @@ _KINDS = {
     P.BOOL: ParameterType.PARAMETER_BOOL,
     P.STRING: ParameterType.PARAMETER_STRING,
     P.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    P.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
 }
 
 
@@ -85,8 +86,8 @@ def descriptor(spec):
     result = ParameterDescriptor(
         name=spec.name, type=_KINDS[spec.kind], description=spec.description + unit,
         additional_constraints=rule, read_only=spec.read_only,
-        # an empty list would be typed BYTE_ARRAY; the callback enforces double[]
-        dynamic_typing=spec.kind == P.DOUBLE_ARRAY)
+        # an empty list would be typed BYTE_ARRAY; the callback enforces the element type
+        dynamic_typing=spec.kind in (P.DOUBLE_ARRAY, P.STRING_ARRAY))
     if spec.kind == P.DOUBLE and not (math.isinf(spec.low) and math.isinf(spec.high)):
         result.floating_point_range = [
             FloatingPointRange(from_value=spec.low, to_value=spec.high, step=0.0)]

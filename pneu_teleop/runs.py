@@ -1,0 +1,157 @@
+"""
+One run of the graph as per-sample arrays, from what was observed or recorded.
+
+The run observer (:mod:`pneu_teleop.graph_run`) and the bag reader
+(:mod:`pneu_teleop.bag.analysis`) both fill a :class:`RunSamples` (messages keyed by their
+header stamp); :func:`assemble` puts them on the sample grid and scores them, so a run and
+its bag give the same figures.
+"""
+
+import bisect
+from dataclasses import dataclass, field
+
+import numpy as np
+from pneu_teleop.core.metrics import compute_metrics
+from pneu_teleop.core.simulation import Trajectories
+
+
+@dataclass
+class RunSamples:
+    """What the control topics carried, by header stamp (ns)."""
+
+    states: dict = field(default_factory=dict)       # stamp -> (x1, x2, effort)
+    commands: dict = field(default_factory=dict)     # stamp -> u
+    estimates: dict = field(default_factory=dict)    # stamp -> estimate
+    forces: dict = field(default_factory=dict)       # stamp -> measured force
+    feedback: dict = field(default_factory=dict)     # stamp -> reflected force
+    references: list = field(default_factory=list)   # [(stamp, [x1D per point])]
+
+
+@dataclass
+class GraphRun:
+    """
+    What a run of the graph did.
+
+    ``x1``, ``x2``, ``command``, ``estimate``, ``x1_ref`` are per sample (lockstep: sample k
+    at index k); ``time`` is from the master's start (real time) or sim time (lockstep).
+    """
+
+    time: np.ndarray
+    x1_ref: np.ndarray
+    x1: np.ndarray
+    x2: np.ndarray
+    command: np.ndarray
+    estimate: np.ndarray
+    metrics: dict
+    timing: dict
+    missing: dict = field(default_factory=dict)
+    exit_codes: dict = field(default_factory=dict)
+    cpu_percent: dict = field(default_factory=dict)
+    applied: np.ndarray = None
+    force: np.ndarray = None
+    feedback: np.ndarray = None
+    speed: float = None
+    stamps: list = None
+
+    def trajectories(self):
+        """
+        Return the run as :class:`~pneu_teleop.core.simulation.Trajectories` (for plots).
+
+        The plant's effort A u_applied is stored in state k after the sample it acted over,
+        so ``applied`` is shifted back by one sample; ``disturbance`` is the force sensor.
+
+        :returns: the trajectories (x2D is not observed and is NaN)
+        """
+        applied = np.append(self.applied[1:], np.nan)
+        return Trajectories(time=self.time, x1_ref=self.x1_ref,
+                            x2_ref=np.full_like(self.x1, np.nan), x1=self.x1, x2=self.x2,
+                            command=self.command, applied=applied, disturbance=self.force,
+                            estimate=self.estimate, delay=np.full_like(self.x1, np.nan))
+
+
+def sample_stamps(scenario, samples, lockstep, duration=None):
+    """
+    Return the stamps a run is scored on.
+
+    Lockstep (and offline) runs: sample k at k T, for the run's samples. Real time: every
+    recorded state within the scenario's duration of the first one.
+
+    :param scenario: the :class:`~pneu_teleop.core.config.Scenario`
+    :param samples: the :class:`RunSamples`
+    :param lockstep: stamps are the sim-time grid
+    :param duration: seconds to score (default: the scenario's duration)
+    :returns: (stamps, origin): the sorted stamps (ns) and the stamp of t = 0
+    """
+    period_ns = round(scenario.sample_period * 1e9)
+    duration = scenario.reference.duration if duration is None else duration
+    count = round(duration / scenario.sample_period)
+    if lockstep:
+        return [k * period_ns for k in range(count)], 0
+    if not samples.states:
+        return [], 0
+    first = min(samples.states)
+    stamps = sorted(s for s in samples.states if s - first < round(duration * 1e9))
+    origin = min(r[0] for r in samples.references) if samples.references else first
+    return stamps, origin
+
+
+def assemble(scenario, samples, lockstep, duration=None):
+    """
+    Put a run's samples on its grid and score them (DESIGN section 7).
+
+    :param scenario: the :class:`~pneu_teleop.core.config.Scenario`
+    :param samples: the :class:`RunSamples`
+    :param lockstep: sim-time run (sample k at k T)
+    :param duration: seconds to score (default: the scenario's duration)
+    :returns: a :class:`GraphRun` (``timing`` empty: the caller adds it)
+    """
+    period_ns = round(scenario.sample_period * 1e9)
+    stamps, origin = sample_stamps(scenario, samples, lockstep, duration)
+    time_axis = (np.array(stamps, dtype=np.int64) - origin) * 1e-9
+    if lockstep:
+        time_axis = np.arange(len(stamps)) * scenario.sample_period
+    blank = (np.nan, np.nan, np.nan)
+    states = [samples.states.get(s, blank) for s in stamps]
+    x1 = np.array([s[0] for s in states], dtype=float)
+    x2 = np.array([s[1] for s in states], dtype=float)
+    applied = np.array([s[2] for s in states], dtype=float) / scenario.plant.piston_area
+    force = np.array([samples.forces.get(s, np.nan) for s in stamps], dtype=float)
+    command = np.array([samples.commands.get(s, np.nan) for s in stamps], dtype=float)
+    estimate = np.array([samples.estimates.get(s, np.nan) for s in stamps], dtype=float)
+    feedback = np.array([samples.feedback.get(s, np.nan) for s in stamps], dtype=float)
+    x1_ref = reference_at(samples.references, stamps, period_ns)
+    missing = {}
+    for name, values in (('state', x1), ('command', command), ('estimate', estimate),
+                         ('reference', x1_ref)):
+        count = int(np.count_nonzero(np.isnan(values)))
+        if count:
+            missing[name] = count
+    reference = scenario.reference
+    keep = ~np.isnan(x1_ref) & ~np.isnan(x1)
+    metrics = compute_metrics(time_axis[keep], x1_ref[keep], x1[keep], reference.start_time,
+                              reference.trajectory, reference.amplitude,
+                              reference.sample_period)
+    return GraphRun(time_axis, x1_ref, x1, x2, command, estimate, metrics, {}, missing,
+                    applied=applied, force=force, feedback=feedback, stamps=stamps)
+
+
+def reference_at(references, stamps, period_ns):
+    """
+    Return x1D at each state stamp: the newest window at or before it, indexed by the lag.
+
+    :param references: [(window stamp, [x1D per point])]
+    :param stamps: the state stamps (ns)
+    :param period_ns: T (ns)
+    :returns: an array, NaN where no window precedes the stamp
+    """
+    references = sorted(references, key=lambda item: item[0])
+    starts = [item[0] for item in references]
+    values = np.full(len(stamps), np.nan)
+    for index, stamp in enumerate(stamps):
+        position = bisect.bisect_right(starts, stamp + period_ns // 2) - 1
+        if position < 0:
+            continue
+        start, window = references[position]
+        offset = max(0, (stamp - start + period_ns // 2) // period_ns)
+        values[index] = window[min(offset, len(window) - 1)]
+    return values
