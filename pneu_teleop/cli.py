@@ -1,8 +1,9 @@
 """
 The ``pneu-teleop`` command: everything that is not a single node (DESIGN section 6).
 
-Verbs: ``simulate``, ``sweep``, ``paper``, ``params``. Errors print one line on stderr
-and exit non-zero (2 for a bad scenario or argument, 1 for a failure while running).
+Verbs: ``simulate``, ``sweep``, ``paper``, ``run``, ``analyze``, ``compare``, ``recover``,
+``replay``, ``params``. Errors print one line on stderr and exit non-zero (2 for a bad
+scenario or argument, 1 for a failure while running, 130 when interrupted).
 """
 
 import argparse
@@ -10,6 +11,7 @@ import csv
 import itertools
 import json
 import math
+import pathlib
 import sys
 
 from pneu_teleop.core.batch import simulate_batch
@@ -99,6 +101,27 @@ def _print_metrics(metrics, out):
         out.write(f'  {"unstable_at_s":24s} {metrics["unstable_at_s"]:.3f}\n')
 
 
+def load_scenario_or_bag(path, overrides=()):
+    """
+    Load a scenario from a parameter file, or from the parameter file a bag carries.
+
+    :param path: a ROS 2 parameter file or a bag directory
+    :param overrides: ``node.param=value`` strings
+    :returns: the :class:`~pneu_teleop.core.config.Scenario`
+    :raises ConfigError: as :func:`~pneu_teleop.core.config.load_scenario`
+    """
+    if pathlib.Path(path).is_dir():
+        from pneu_teleop.bag.analysis import scenario_of
+        from pneu_teleop.bag.reader import open_bag
+        return with_overrides(scenario_of(open_bag(path)), overrides)
+    return load_scenario(path, overrides)
+
+
+def _refuse_existing(path):
+    if path and pathlib.Path(path).exists():
+        raise ConfigError(f'--record {path}: exists; a bag is never overwritten')
+
+
 def cmd_simulate(args, out):
     """
     Run one scenario offline and report its metrics.
@@ -107,8 +130,13 @@ def cmd_simulate(args, out):
     :param out: where to print
     :returns: the exit code
     """
-    scenario = load_scenario(args.file, args.set)
+    scenario = load_scenario_or_bag(args.file, args.set)
+    _refuse_existing(args.record)
     result = simulate(scenario)
+    if args.record:
+        from pneu_teleop.bag.offline import record_simulation
+        from pneu_teleop.core.config import parameter_file_text
+        record_simulation(result, args.record, parameter_file_text(scenario))
     if args.csv:
         write_trajectories_csv(result.trajectories, args.csv)
     if args.plot:
@@ -127,7 +155,7 @@ def cmd_simulate(args, out):
               f'N = {controller.delay_steps} (plant {scenario.plant.delay_steps}, '
               f'{scenario.plant.delay_mode}), {reference.duration:g} s\n')
     _print_metrics(result.metrics, out)
-    for label, path in (('csv', args.csv), ('plot', args.plot)):
+    for label, path in (('csv', args.csv), ('plot', args.plot), ('bag', args.record)):
         if path:
             out.write(f'  {label:24s} {path}\n')
     return 0
@@ -216,6 +244,7 @@ def cmd_run(args, out):
     """
     from pneu_teleop.graph_run import GraphError, run_graph
     scenario = load_scenario(args.file, args.set)
+    _refuse_existing(args.record)
     layout = 'composed' if args.composed else 'process per node'
     time_base = 'lockstep' if args.lockstep else 'real time'
     if not args.json:
@@ -224,7 +253,7 @@ def cmd_run(args, out):
         out.flush()
     try:
         run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
-                        duration=args.duration, log_dir=args.logs)
+                        duration=args.duration, log_dir=args.logs, record=args.record)
     except GraphError as error:
         raise CommandError(str(error)) from None
     timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
@@ -239,9 +268,11 @@ def cmd_run(args, out):
                    'metrics': metrics_json(run.metrics), 'timing': timing,
                    'samples': int(run.x1.size), 'missing_samples': run.missing,
                    'lockstep_speed': run.speed, 'cpu_percent': run.cpu_percent,
-                   'exit_codes': run.exit_codes}, out, indent=2)
+                   'exit_codes': run.exit_codes, 'bag': args.record,
+                   'metrics_source': run.metrics_source}, out, indent=2)
         out.write('\n')
         return 0
+    out.write(f'metrics (from {run.metrics_source}):\n')
     _print_metrics(run.metrics, out)
     if run.missing:
         out.write(f'  missing samples          {run.missing}\n')
@@ -255,6 +286,9 @@ def cmd_run(args, out):
         out.write(f'lockstep speed: {run.speed:.2f} simulated s per wall-clock s\n')
     cpu = ', '.join(f'{name} {value:.0f} %' for name, value in sorted(run.cpu_percent.items()))
     out.write(f'CPU (of one core): {cpu}\n')
+    if args.record:
+        out.write(f'bag: {args.record} ({run.recorded_messages} messages; '
+                  f'"pneu-teleop analyze {args.record}" for more)\n')
     if args.plot:
         out.write(f'plot: {args.plot}\n')
     return 0
@@ -293,12 +327,15 @@ def build_parser():
     verbs = parser.add_subparsers(dest='verb', required=True, metavar='VERB')
 
     simulate_parser = verbs.add_parser('simulate', help='run a scenario offline (no ROS)')
-    simulate_parser.add_argument('file', help='scenario: a ROS 2 parameter file')
+    simulate_parser.add_argument('file', help='scenario: a ROS 2 parameter file, or a bag '
+                                 '(its recorded scenario)')
     simulate_parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=V',
                                  help='override a parameter (repeatable)')
     simulate_parser.add_argument('--json', action='store_true', help='print JSON')
     simulate_parser.add_argument('--plot', metavar='PNG', help='write a figure of the run')
     simulate_parser.add_argument('--csv', metavar='CSV', help='write every sample as CSV')
+    simulate_parser.add_argument('--record', metavar='DIR',
+                                 help='write the run as a bag (the layout of a ROS run)')
     simulate_parser.set_defaults(handler=cmd_simulate)
 
     sweep_parser = verbs.add_parser('sweep', help='run every combination of parameter grids')
@@ -333,7 +370,12 @@ def build_parser():
     run_parser.add_argument('--logs', metavar='DIR', help="keep the nodes' logs here")
     run_parser.add_argument('--plot', metavar='PNG', help='write a figure of the run')
     run_parser.add_argument('--json', action='store_true', help='print JSON')
+    run_parser.add_argument('--record', metavar='DIR',
+                            help='record the run to this bag; the metrics come from it')
     run_parser.set_defaults(handler=cmd_run)
+
+    from pneu_teleop.cli_bag import add_parsers
+    add_parsers(verbs)
 
     params_parser = verbs.add_parser('params', help='print the parameter reference (Markdown)')
     params_parser.set_defaults(handler=cmd_params)

@@ -22,7 +22,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from pneu_teleop.core.parameters import NODES, SHARED
+from pneu_teleop.core.config import parameter_file_text
+from pneu_teleop.core.parameters import NODES
 from pneu_teleop.nodes.common import RECORD_QOS, TOPICS
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.runs import assemble, GraphRun, RunSamples  # noqa: F401 GraphRun re-exported
@@ -31,13 +32,15 @@ from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
 from sensor_msgs.msg import FluidPressure, JointState
 from trajectory_msgs.msg import JointTrajectory
-import yaml
 
 MODULES = {name: f'pneu_teleop.nodes.{name}' for name in NODES}
 _NEVER = Future()
 GRACE = 8.0
-# the plant is stopped first, so the other nodes are not flooded while they shut down
+# the plant is stopped first, so the other nodes are not flooded while they shut down;
+# the recorder last, so it has every message the others published on their way out
 STOP_FIRST = ('plant_simulator',)
+STOP_LAST = ('recorder',)
+RECORDER_MODULE = 'pneu_teleop.nodes.recorder'
 
 
 class GraphError(RuntimeError):
@@ -53,28 +56,8 @@ def write_parameter_file(scenario, path, extra, node_extra=None):
     :param extra: {parameter: value} for every node (run settings such as lockstep)
     :param node_extra: {node: {parameter: value}} for single nodes
     """
-    document = {}
-    node_extra = node_extra or {}
-    for section, params in scenario.given.items():
-        merged = dict(params)
-        if section == SHARED:
-            merged.update(extra)
-        merged.update(node_extra.get(section, {}))
-        if merged:
-            document[section] = {'ros__parameters': _nested(merged)}
-    document.setdefault(SHARED, {'ros__parameters': _nested(extra)})
-    pathlib.Path(path).write_text(yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
-
-
-def _nested(flat):
-    tree = {}
-    for name, value in flat.items():
-        node = tree
-        parts = name.split('.')
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = value
-    return tree
+    pathlib.Path(path).write_text(parameter_file_text(scenario, extra, node_extra),
+                                  encoding='utf-8')
 
 
 class Observer:
@@ -216,11 +199,15 @@ def stop_processes(processes):
     :returns: {name: exit code}
     """
     first = [name for name in STOP_FIRST if name in processes]
-    for name in first:
-        if processes[name].poll() is None:
-            os.killpg(processes[name].pid, signal.SIGINT)
+    last = [name for name in STOP_LAST if name in processes]
+    middle = [name for name in processes if name not in first + last]
+    for group in (first, middle):
+        for name in group:
+            if processes[name].poll() is None:
+                os.killpg(processes[name].pid, signal.SIGINT)
+        for name in group:
             try:
-                processes[name].wait(timeout=2.0)
+                processes[name].wait(timeout=GRACE / 2)
             except subprocess.TimeoutExpired:
                 pass
     for process in processes.values():
@@ -250,7 +237,7 @@ def clean_shared_memory():
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
-              progress=None):
+              progress=None, record=None):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -263,6 +250,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :param extra_parameters: {name: value} added for every node
     :param node_parameters: {node: {name: value}} added for single nodes
     :param progress: ``None`` or a function ``progress(done, total)`` in samples
+    :param record: a bag directory: run the ``recorder`` too (its own process) and score
+        the run from the bag
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
@@ -271,14 +260,22 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     work = pathlib.Path(log_dir or tempfile.mkdtemp(prefix='pneu_teleop_run_'))
     work.mkdir(parents=True, exist_ok=True)
     params_file = work / 'scenario.yaml'
+    subscribers = (3 if lockstep else 2) + (1 if record else 0)
     extra = {'lockstep': lockstep, 'use_sim_time': lockstep,
-             'wait_for_subscribers': 3 if lockstep else 2}
+             'wait_for_subscribers': subscribers}
     extra.update(extra_parameters or {})
+    node_parameters = {name: dict(values) for name, values in (node_parameters or {}).items()}
+    if record:
+        record = pathlib.Path(record).absolute()
+        node_parameters.setdefault('recorder', {}).update(
+            output=str(record), scenario_file=str(params_file))
     write_parameter_file(scenario, params_file, extra, node_parameters)
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     ros_args = ['--ros-args', '--params-file', str(params_file)]
-    groups = {'graph': 'pneu_teleop.nodes.graph'} if composed else MODULES
+    groups = {'graph': 'pneu_teleop.nodes.graph'} if composed else dict(MODULES)
+    if record:
+        groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop
     context = rclpy.Context()
     rclpy.init(context=context)
     observer = Observer(context)
@@ -323,6 +320,9 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         observer.node.destroy_node()
         rclpy.try_shutdown(context=context)
     run = assemble(scenario, observer.samples, lockstep, duration)
+    run.metrics_source = 'the run observer'
+    if record:
+        run = _from_bag(record, duration, run, work)
     run.timing = dict(observer.diagnostics)
     run.exit_codes = codes
     run.cpu_percent = cpu
@@ -344,3 +344,20 @@ def wait_for(executor, processes, work, done, timeout, what):
                              f'(logs in {work})')
         # with a timeout: this rclpy's EventsExecutor would block for good without one
         executor.spin_until_future_complete(_NEVER, timeout_sec=0.05)
+
+
+def _from_bag(record, duration, observed, work):
+    """Score a recorded run from its bag (the observer's figures if the recording failed)."""
+    from pneu_teleop.bag.analysis import analyze
+    from pneu_teleop.bag.format import BagError
+    try:
+        run, _, report = analyze(record, duration)
+    except BagError as error:
+        log = (work / 'recorder.log').read_text(encoding='utf-8', errors='replace')
+        tail = ' | '.join(log.strip().splitlines()[-2:])
+        observed.metrics_source = f'the run observer (the bag failed: {error}; {tail})'
+        return observed
+    run.metrics_source = f'the bag {record}'
+    run.recorded_messages = sum(report['counts'].values())
+    run.bag_report = report
+    return run

@@ -52,6 +52,9 @@ class GraphRun:
     feedback: np.ndarray = None
     speed: float = None
     stamps: list = None
+    metrics_source: str = ''
+    recorded_messages: int = 0
+    bag_report: dict = None
 
     def trajectories(self):
         """

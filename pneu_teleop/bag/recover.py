@@ -19,7 +19,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk, CRCValidationError
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 from pneu_teleop.bag import format as F
 import yaml
 
@@ -214,7 +214,7 @@ def _aside(path):
 def _rewrite(scan, path, document):
     """Write the scanned records as a complete MCAP file."""
     with open(path, 'wb') as stream:
-        writer = Writer(stream)
+        writer = Writer(stream, compression=CompressionType.NONE)
         writer.start(profile=scan.profile or F.PROFILE,
                      library=f'pneu_teleop {F.package_version()} recover')
         schema_ids, channel_ids = {}, {}

@@ -173,6 +173,18 @@ def read_parameter_file(path):
         text = path.read_text(encoding='utf-8')
     except OSError as error:
         raise ConfigError(f'{path}: cannot read scenario file: {error.strerror}') from error
+    return parse_parameter_text(text, path)
+
+
+def parse_parameter_text(text, path):
+    """
+    Parse the text of a ROS 2 parameter file into flat per-node sections.
+
+    :param text: the YAML text
+    :param path: what to name in error messages
+    :returns: {section: {dotted name: value}}
+    :raises ConfigError: bad YAML or a structure that is not a parameter file
+    """
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as error:
@@ -312,6 +324,8 @@ def resolve_values(given, source):
     """
     shared_specs = {spec.name: spec for spec in P.SHARED_PARAMS}
     shared = {}
+    given = {node: {name: value for name, value in params.items() if not ros_owned(name)}
+             for node, params in given.items()}
     for name, value in given.get(P.SHARED, {}).items():
         if not any(name in P.node_specs(node) for node in P.NODES):
             raise ConfigError(f'{source}: /**.{name}: unknown parameter')
@@ -345,6 +359,20 @@ def resolve_values(given, source):
             resolved[spec.name] = _checked(spec, base, source, node)
         values[node] = resolved
     return values
+
+
+# parameters every rclpy node declares itself: a parameter file may set them for any node
+ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+def ros_owned(name):
+    """
+    Tell whether a parameter belongs to rclpy rather than to this package.
+
+    :param name: the parameter name
+    :returns: True for ``use_sim_time`` and the like, and ``qos_overrides.*``
+    """
+    return name in ROS_PARAMETERS or name.startswith('qos_overrides.')
 
 
 def _copy(value):
@@ -558,3 +586,40 @@ def replay_config(node_values, source=''):
     if not node_values['bag']:
         raise ConfigError(f'{prefix}replay.bag: the bag directory to replay is required')
     return _build(ReplayConfig, node_values, topics=tuple(node_values['topics']))
+
+
+def parameter_file_text(scenario, extra=None, node_extra=None):
+    """
+    Write a scenario (file and overrides as given) as the text of one ROS 2 parameter file.
+
+    :param scenario: the :class:`Scenario`
+    :param extra: {parameter: value} for every node (``/**``: run settings such as lockstep)
+    :param node_extra: {node: {parameter: value}} for single nodes
+    :returns: the YAML text
+    """
+    document = {}
+    extra = extra or {}
+    node_extra = node_extra or {}
+    for section, params in scenario.given.items():
+        merged = dict(params)
+        if section == P.SHARED:
+            merged.update(extra)
+        merged.update(node_extra.get(section, {}))
+        if merged:
+            document[section] = {'ros__parameters': _nested(merged)}
+    for section, params in node_extra.items():
+        if section not in document and params:
+            document[section] = {'ros__parameters': _nested(params)}
+    document.setdefault(P.SHARED, {'ros__parameters': _nested(extra)})
+    return yaml.safe_dump(document, sort_keys=False)
+
+
+def _nested(flat):
+    tree = {}
+    for name, value in flat.items():
+        node = tree
+        parts = name.split('.')
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return tree

@@ -239,6 +239,7 @@ class TeleopNode(Node):
         self.period_ns = round(self.period * 1e9)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.counters = {'rejected_inputs': 0, 'stale_events': 0}
+        self.stop_request = None  # a Future that ends the process's spin, set by run_nodes
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._accepted)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -458,6 +459,7 @@ def run_nodes(factories, args=None):
     try:
         for factory in factories:
             nodes.append(factory())
+            nodes[-1].stop_request = stop  # a node that is done (replay) completes it
         first = nodes[0]
         apply_realtime_priority(first.values['realtime_priority'], first.get_logger())
         executor = make_executor(first.values['executor'])

@@ -1,0 +1,80 @@
+"""
+``pneu-teleop simulate --record DIR``: an offline run written in the graph's bag layout.
+
+Each sample k gets the messages the lockstep graph would publish for it, encoded by the
+nodes' own codecs, with ``log_time = publish_time = k T`` (sim time from 0) and
+``sequence = k + 1``: the master's window (``preview_steps + 1`` points from the same
+:class:`~pneu_teleop.core.reference.Reference`), the plant's state (effort = A times the
+pressure applied over the previous sample, as the plant node publishes it) and force, the
+controller's command and estimate, and the reflector's output (the core
+:class:`~pneu_teleop.core.reflector.ForceReflector`, stepped once per sample). So
+``pneu-teleop analyze`` reads offline and ROS runs alike.
+"""
+
+import datetime
+import socket
+
+from pneu_teleop.bag import format as F
+from pneu_teleop.bag.writer import BagWriter
+from pneu_teleop.core.reference import Reference
+from pneu_teleop.core.reflector import ForceReflector
+from pneu_teleop.nodes.common import PUBLISH_QOS, TOPICS
+from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+
+
+def _qos():
+    return [F.qos_profile(depth=PUBLISH_QOS.depth)]
+
+
+def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
+    """
+    Write an offline run as a bag.
+
+    :param result: the :class:`~pneu_teleop.core.simulation.SimulationResult`
+    :param bag_dir: the bag directory to create (never overwritten)
+    :param parameter_text: the scenario as a ROS 2 parameter file (stored in the bag)
+    :param flush_every: samples per chunk
+    :returns: the metadata document written
+    :raises BagExistsError: when ``bag_dir`` exists
+    """
+    scenario, runs = result.scenario, result.trajectories
+    period_ns = round(scenario.sample_period * 1e9)
+    preview = scenario.reference.preview_steps
+    reference = Reference(scenario.reference)
+    window_codec = WindowCodec(preview + 1, period_ns)
+    state_codec, pressure_codec, wrench_codec = StateCodec(), PressureCodec(), WrenchCodec()
+    reflector = ForceReflector(scenario.reflector)
+    area = scenario.plant.piston_area
+    writer = BagWriter(bag_dir)
+    now = datetime.datetime.now(datetime.timezone.utc)
+    writer.add_metadata(F.RUN_RECORD, {
+        'package': 'pneu_teleop', 'package_version': F.package_version(),
+        'host': socket.gethostname(), 'start_time': now.isoformat(), 'mode': 'offline',
+        'ros_distro': 'jazzy', 'command_line': 'pneu-teleop simulate --record',
+        'parameter_files': scenario.source})
+    writer.add_metadata(F.SCENARIO_RECORD, {'parameters.yaml': parameter_text,
+                                            'path': scenario.source})
+    names = ('reference', 'state', 'force', 'command', 'estimate', 'feedback')
+    for name in names:
+        writer.add_topic(TOPICS[name], F.KNOWN_TYPES[TOPICS[name]], _qos())
+    use_estimate = scenario.reflector.source == 'estimate'
+    for k in range(runs.x1.size):
+        stamp = k * period_ns
+        points = [reference.at_sample(k + i) for i in range(preview + 1)]
+        effort = area * runs.applied[k - 1] if k > 0 else 0.0
+        force = float(runs.disturbance[k])
+        estimate = float(runs.estimate[k])
+        feedback = reflector.step(estimate if use_estimate else force, scenario.sample_period)
+        payloads = (
+            window_codec.encode(stamp, [p[0] for p in points], [p[1] for p in points],
+                                [p[2] for p in points]),
+            state_codec.encode(stamp, float(runs.x1[k]), float(runs.x2[k]), float(effort)),
+            wrench_codec.encode(stamp, force, 0.0, 0.0, 0.0, 0.0, 0.0),
+            pressure_codec.encode(stamp, float(runs.command[k]), 0.0),
+            wrench_codec.encode(stamp, estimate, 0.0, 0.0, 0.0, 0.0, 0.0),
+            wrench_codec.encode(stamp, feedback, 0.0, 0.0, 0.0, 0.0, 0.0))
+        for name, data in zip(names, payloads):
+            writer.write(TOPICS[name], data, stamp, stamp, k + 1)
+        if (k + 1) % flush_every == 0:
+            writer.flush()
+    return writer.close({'mode': 'offline', 'samples': str(runs.x1.size)})
