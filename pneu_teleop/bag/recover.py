@@ -64,9 +64,13 @@ def scan_file(path):
     :raises BagError: when the file is not MCAP at all
     """
     data = pathlib.Path(path).read_bytes()
+    scan = Scan()
+    if len(data) < len(MAGIC) and MAGIC.startswith(data):
+        # killed before the writer's first flush: nothing was recorded
+        scan.stop_reason = f'file ends inside the magic bytes ({len(data)} bytes)'
+        return scan
     if data[:len(MAGIC)] != MAGIC:
         raise F.BagError(f'{path}: not an MCAP file (no magic bytes)')
-    scan = Scan()
     offset = len(MAGIC)
     scan.kept_bytes = offset
     while True:

@@ -47,6 +47,7 @@ class BagWriter:
                               compression=COMPRESSIONS[compression])
         self._writer.start(profile=F.PROFILE,
                            library=f'pneu_teleop {F.package_version()}')
+        self._stream.flush()  # the header is on disk before any message can be
         self._schemas = {}
         self.topics = []          # [(name, type, qos)] in channel order
         self.channels = {}        # topic name -> channel id

@@ -47,8 +47,21 @@ PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 # stamp they wait for in lockstep, where one sample is in flight at a time).
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE)
-# Readers that must see every sample (recorders, the run observer).
+# Readers that must see every sample (recorders, the run observer), and the control loop's
+# readers in lockstep, where every sample is processed in order whatever the source's pace
+# (a replayed bag does not wait for the answers as the lockstep plant does).
 RECORD_QOS = PUBLISH_QOS
+
+
+def input_qos(lockstep):
+    """
+    Return the QoS of a control-loop input.
+
+    :param lockstep: every sample counts (else the newest does)
+    :returns: :data:`RECORD_QOS` in lockstep, else :data:`CONTROL_QOS`
+    """
+    return RECORD_QOS if lockstep else CONTROL_QOS
+
 
 JOINT = 'insertion'
 

@@ -5,7 +5,9 @@ It computes when a state arrives (the lowest latency): for the state x(t_k) it t
 reference window stamped t_k if it has it (in lockstep the master publishes one sample
 ahead, so it has), else the newest window, shifted to start at t_k by its stamp (real time,
 where master and plant keep their own sample clocks; counted as ``unpaired_references``); in
-lockstep it waits for the window of t_k. The command carries the state's stamp.
+lockstep it waits for the window of t_k, and states that arrive meanwhile (a replayed bag
+does not wait for answers) queue up and are answered in order. The command carries the
+state's stamp.
 
 Safety (DESIGN, issue 3):
 
@@ -26,13 +28,15 @@ Safety (DESIGN, issue 3):
 - no command is ever non-finite or outside ``[pressure_min, pressure_max]``.
 """
 
+import collections
+
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import controller_config
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, StampedBuffer,
+    finite, input_qos, JOINT, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, StampedBuffer,
     TeleopNode, TOPICS)
 from pneu_teleop.nodes.wire import (
     PressureCodec, StateCodec, window_from_message, WindowCodec, WrenchCodec)
@@ -60,8 +64,10 @@ class ControllerNode(TeleopNode):
         self.loop = LoopStats(self.period, self.values['stats_window'])
         self.counters.update(unpaired_references=0, faults=0, duplicate_states=0,
                              waiting_for_reference=0)
-        self.references = StampedBuffer(64)
+        # lockstep: windows may run ahead of states (a replayed bag), keep a second's worth
+        self.references = StampedBuffer(1024 if self.lockstep else 64)
         self.pending_state = None
+        self.waiting_states = collections.deque()  # lockstep: states awaiting their window
         self.last_answer = None
         self.last_state_time = None
         self.last_reference_time = None
@@ -72,12 +78,13 @@ class ControllerNode(TeleopNode):
         self.wrench_codec = WrenchCodec()
         self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], PUBLISH_QOS)
         self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], PUBLISH_QOS)
-        self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes, CONTROL_QOS,
+        inputs = input_qos(self.lockstep)
+        self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes, inputs,
                                  raw=True)
         # raw: decoded by WindowCodec, ten times faster than rclpy message objects
         self.codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
         self.create_subscription(JointTrajectory, TOPICS['reference'], self.on_reference_bytes,
-                                 CONTROL_QOS, raw=True)
+                                 inputs, raw=True)
         self.create_service(Trigger, '~/reset_fault', self.on_reset)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
 
@@ -129,8 +136,19 @@ class ControllerNode(TeleopNode):
             self.counters['duplicate_states'] += 1  # lockstep re-send: same answer again
             self._publish(stamp, self.last_answer[1], self.last_answer[2])
             return
+        if self.lockstep:
+            self.waiting_states.append((stamp, state[0], state[1]))
+            self._answer_waiting()
+            return
         self.pending_state = (stamp, state[0], state[1])
         self._try_compute()
+
+    def _answer_waiting(self):
+        """Lockstep: answer the waiting states in order, each once its window is here."""
+        while self.waiting_states and self.pending_state is None and (
+                self.fault or self.references.get(self.waiting_states[0][0]) is not None):
+            self.pending_state = self.waiting_states.popleft()
+            self._try_compute()
 
     def on_reference_bytes(self, data):
         """
@@ -160,7 +178,9 @@ class ControllerNode(TeleopNode):
             return
         self.last_reference_time = self.monotonic()
         self.references.put(stamp, window)
-        if self.pending_state is not None:
+        if self.lockstep:
+            self._answer_waiting()
+        elif self.pending_state is not None:
             self._try_compute()
 
     def _try_compute(self):
@@ -254,6 +274,7 @@ class ControllerNode(TeleopNode):
             self.latch_fault(reason)
             if self.pending_state is not None:
                 self._try_compute()
+            self._answer_waiting()
         elif self.fault and self.last_state_time is not None and \
                 self.monotonic() - self.last_state_time > WATCHDOG_PERIOD:
             stamp = self.last_answer[0] if self.last_answer else 0

@@ -17,7 +17,7 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reflector_config
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, TeleopNode, TOPICS)
+    finite, input_qos, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, TeleopNode, TOPICS)
 from pneu_teleop.nodes.wire import WrenchCodec
 
 WATCHDOG_PERIOD = 0.01
@@ -52,7 +52,7 @@ class ForceReflectorNode(TeleopNode):
             self.destroy_subscription(self.input)
         topic = TOPICS['force'] if source == 'sensor' else TOPICS['estimate']
         self.input = self.create_subscription(WrenchStamped, topic, self.on_input_bytes,
-                                              CONTROL_QOS, raw=True)
+                                              input_qos(self.values['lockstep']), raw=True)
 
     def apply(self, config):
         """

@@ -1,0 +1,330 @@
+"""
+Bags without a graph: the layout, round trips, recovery of every truncation, offline bags.
+
+- The writer's bag opens with the ``mcap`` reader, ``mcap_ros2`` and ``rosbags``; every
+  message comes back byte for byte; counts agree in ``metadata.yaml``, the MCAP statistics
+  and a linear scan.
+- A file cut at any byte (a recorder killed at any moment, before its first flush too)
+  recovers into a valid bag whose messages are an exact prefix of those written, holding at
+  least every chunk flushed before the cut.
+- ``simulate --record`` then ``analyze`` gives exactly the metrics of ``simulate``.
+- The recorder node (in-process): what it receives is what was published, byte for byte,
+  with publisher sequence numbers; a write failure stops the recording, not the node.
+"""
+
+import errno
+import pathlib
+import random
+import time
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+from pneu_teleop.bag import format as F
+from pneu_teleop.bag.analysis import analyze
+from pneu_teleop.bag.reader import open_bag
+from pneu_teleop.bag.recover import recover
+from pneu_teleop.bag.writer import BagWriter
+from pneu_teleop.cli import main
+from pneu_teleop.core.config import load_scenario
+from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.core.simulation import simulate
+from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+import pytest
+import yaml
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RAMP = ROOT / 'config' / 'paper' / 'adaptive_predictive_ramp.yaml'
+T_NS = 1_000_000
+TOPICS = {
+    '/slave/joint_states': ('sensor_msgs/msg/JointState',
+                            lambda k: StateCodec().encode(k * T_NS, k * 1e-3, 0.5, -k * 1.0)),
+    '/slave/pressure_command': ('sensor_msgs/msg/FluidPressure',
+                                lambda k: PressureCodec().encode(k * T_NS, k + 0.25, 0.0)),
+    '/slave/force': ('geometry_msgs/msg/WrenchStamped',
+                     lambda k: WrenchCodec().encode(k * T_NS, -k * 0.5, 0, 0, 0, 0, 0)),
+    '/master/reference': ('trajectory_msgs/msg/JointTrajectory',
+                          lambda k: WindowCodec(3, T_NS).encode(k * T_NS, [k, k + 1.0, 2.0],
+                                                                [0.0] * 3, [0.0] * 3)),
+}
+
+
+def write_synthetic(path, samples, flush_every=None, on_flush=None):
+    """Write `samples` messages per topic; return [(topic, data, log, publish, seq)]."""
+    writer = BagWriter(path, chunk_size=1 << 20)
+    writer.add_metadata(F.RUN_RECORD, {'mode': 'realtime', 'host': 'test'})
+    for topic, (type_name, _) in TOPICS.items():
+        writer.add_topic(topic, type_name, [F.qos_profile(depth=1000)])
+    written = []
+    for k in range(samples):
+        for topic, (_, encode) in TOPICS.items():
+            data = encode(k)
+            log_time = 1_700_000_000_000_000_000 + k * T_NS + len(written)
+            writer.write(topic, data, log_time, k * T_NS, k + 1)
+            written.append((topic, data, log_time, k * T_NS, k + 1))
+        if flush_every and (k + 1) % flush_every == 0:
+            writer.flush()
+            if on_flush:
+                on_flush(len(written), writer)
+    return writer, written
+
+
+def test_bag_layout_opens_with_every_reader(tmp_path):
+    bag_dir = tmp_path / 'run1'
+    writer, written = write_synthetic(bag_dir, 200, flush_every=50)
+    writer.close({'note': 'test'})
+    assert sorted(p.name for p in bag_dir.iterdir()) == ['metadata.yaml', 'run1_0.mcap']
+    info = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['relative_file_paths'] == ['run1_0.mcap']
+    entry = info['topics_with_message_count'][0]['topic_metadata']
+    assert isinstance(entry['offered_qos_profiles'], list)  # v9: a YAML list, not a string
+    assert entry['offered_qos_profiles'][0]['reliability'] == 'reliable'
+    assert entry['type_description_hash'].startswith('RIHS01_')
+    bag = open_bag(bag_dir)
+    assert bag.header.profile == 'ros2'
+    for schema in bag.summary.schemas.values():
+        assert schema.encoding == 'ros2msg'
+        assert b'MSG: std_msgs/Header' in schema.data and b'MSG: builtin_interfaces/Time' in \
+            schema.data  # every nested definition
+    for channel in bag.summary.channels.values():
+        assert channel.message_encoding == 'cdr'
+        assert yaml.safe_load(channel.metadata['offered_qos_profiles'])[0]['depth'] == 1000
+        assert channel.metadata['topic_type_hash'] == F.type_hash(bag.topics[channel.topic])
+    # byte for byte, in file order, with times and sequence numbers
+    scanned = [(r.topic, r.data, r.log_time, r.publish_time, r.sequence) for r in bag.scan()]
+    assert scanned == written
+    expected = dict.fromkeys(TOPICS, 200)
+    assert bag.metadata_counts() == bag.statistics_counts() == expected
+    assert info['message_count'] == len(written)
+    # the mcap ROS 2 decoder and the rosbags readers decode every message
+    with open(bag.mcap_path, 'rb') as stream:
+        decoded = [message for *_, message in make_reader(
+            stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    assert len(decoded) == len(written)
+    assert decoded[1].fluid_pressure == 0.25
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+    with AnyReader([bag_dir], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        messages = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()]
+        assert {c.msgtype for c in reader.connections} == {t for t, _ in TOPICS.values()}
+        assert all(c.ext.offered_qos_profiles[0].depth == 1000 for c in reader.connections)
+    assert len(messages) == len(written)
+
+
+def test_a_bag_is_never_overwritten(tmp_path):
+    (tmp_path / 'bag').mkdir()
+    with pytest.raises(F.BagExistsError, match='never overwritten'):
+        BagWriter(tmp_path / 'bag')
+
+
+def test_header_stamp_and_stamped_types():
+    assert F.header_stamp(StateCodec().encode(3_000_000_123, 0.0, 0.0, 0.0)) == 3_000_000_123
+    assert F.stamp_first('sensor_msgs/msg/JointState')
+    assert F.stamp_first('rosgraph_msgs/msg/Clock')  # a bare Time first
+    assert not F.stamp_first('std_msgs/msg/String')
+
+
+def test_every_truncation_recovers_an_exact_prefix(tmp_path):
+    """Cut the file of a killed writer anywhere: recover keeps exactly the flushed prefix."""
+    flushed = []  # (file size after a flush, messages written by then)
+    source = tmp_path / 'source'
+    writer, written = write_synthetic(
+        source, 300, flush_every=40,
+        on_flush=lambda count, w: flushed.append(((source / 'source_0.mcap').stat().st_size,
+                                                  count)))
+    data = (source / 'source_0.mcap').read_bytes()  # not closed: as a killed recorder left it
+    assert len(flushed) == 7
+    rng = random.Random(4)
+    cuts = [0, 8, 30, flushed[0][0] - 1, flushed[0][0], len(data)] + \
+        [rng.randrange(len(data)) for _ in range(25)]
+    for index, cut in enumerate(cuts):
+        bag_dir = tmp_path / f'cut{index}'
+        bag_dir.mkdir()
+        (bag_dir / 'cut{}_0.mcap'.format(index)).write_bytes(data[:cut])
+        report = recover(bag_dir)
+        assert report.damaged_file.exists() and report.damaged_file.read_bytes() == data[:cut]
+        bag = open_bag(bag_dir)
+        kept = [(r.topic, r.data, r.log_time, r.publish_time, r.sequence) for r in bag.scan()]
+        assert kept == written[:len(kept)], f'cut at {cut}: not a prefix'
+        assert report.messages == len(kept)
+        at_least = max((count for size, count in flushed if size <= cut), default=0)
+        assert len(kept) >= at_least, f'cut at {cut}: lost flushed messages'
+        assert bag.metadata_counts() == bag.statistics_counts()
+        if cut >= flushed[0][0]:  # written before the first chunk: it survives
+            assert bag.run == {'mode': 'realtime', 'host': 'test'}
+        else:
+            assert bag.run in ({}, {'mode': 'realtime', 'host': 'test'})
+    assert recover(tmp_path / f'cut{len(cuts) - 1}').already_valid
+    (tmp_path / 'other').mkdir()
+    (tmp_path / 'other' / 'other_0.mcap').write_bytes(b'not a bag')
+    with pytest.raises(F.BagError, match='not an MCAP file'):
+        recover(tmp_path / 'other')
+
+
+def test_offline_bag_analyzes_exactly_as_simulate(tmp_path, capsys):
+    bag_dir = tmp_path / 'offline'
+    assert main(['simulate', str(RAMP), '--record', str(bag_dir)]) == 0
+    run, bag_run, report = analyze(bag_dir)
+    offline = simulate(load_scenario(RAMP))
+    assert run.metrics == offline.metrics
+    for name in ('x1', 'x2', 'command', 'estimate', 'x1_ref'):
+        assert np.array_equal(getattr(run, name), getattr(offline.trajectories, name)), name
+    assert np.array_equal(run.force, offline.trajectories.disturbance)
+    assert np.array_equal(run.applied[1:], offline.trajectories.applied[:-1])
+    assert bag_run.mode == 'offline'
+    assert all(f['sequence_gaps'] == 0 and f['samples_missing_on_grid'] == 0
+               for f in report['timing']['topics'].values())
+    assert report['transparency']['gain'] == pytest.approx(1.0, abs=0.01)
+    # the bag alone re-simulates the run
+    capsys.readouterr()
+    assert main(['simulate', str(bag_dir), '--json']) == 0
+    assert '"rmse_mm": 0.19' in capsys.readouterr().out
+    assert main(['simulate', str(RAMP), '--record', str(bag_dir)]) == 2  # never overwritten
+
+
+def test_analyze_outputs(tmp_path, capsys):
+    bag_dir = tmp_path / 'offline'
+    main(['simulate', str(RAMP), '--record', str(bag_dir)])
+    other = tmp_path / 'other'
+    main(['simulate', str(RAMP), '--set', 'controller.mode=predictive', '--record', str(other)])
+    capsys.readouterr()
+    png, table = tmp_path / 'run.png', tmp_path / 'run.csv'
+    assert main(['analyze', str(bag_dir), '--plot', str(png), '--csv', str(table)]) == 0
+    text = capsys.readouterr().out
+    assert 'rmse_mm' in text and 'state -> command' in text and 'force feedback' in text
+    assert png.stat().st_size > 10_000
+    lines = table.read_text().splitlines()
+    assert lines[0].startswith('time,stamp_ns,x1_ref,x1') and len(lines) == 3001
+    assert main(['analyze', str(bag_dir), '--json']) == 0
+    assert '"transparency"' in capsys.readouterr().out
+    assert main(['compare', str(bag_dir), str(other)]) == 0
+    text = capsys.readouterr().out
+    assert 'adaptive_predictive' in text and 'predictive' in text and 'rmse_mm' in text
+    assert main(['analyze', str(tmp_path / 'missing')]) == 1
+
+
+# the recorder node, in-process -------------------------------------------------------------
+
+@pytest.fixture
+def context():
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _spin(executor, seconds, until=None):
+    from rclpy.task import Future
+    never = Future()
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and not (until and until()):
+        executor.spin_until_future_complete(never, timeout_sec=0.01)
+
+
+def _recorder(context, tmp_path, **values):
+    from pneu_teleop.nodes.recorder import RecorderNode
+    from rclpy.parameter import Parameter
+    values.setdefault('output', str(tmp_path / 'bag'))
+    values.setdefault('start_timeout', 0.0)
+    values.setdefault('topics', list(TOPICS))
+    values.setdefault('start_topic', '')
+    return RecorderNode(argv=[], context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in values.items()])
+
+
+@pytest.mark.ros
+def test_recorder_keeps_every_published_byte_with_sequence_numbers(context, tmp_path):
+    from pneu_teleop.nodes.common import PUBLISH_QOS
+    from pneu_teleop.nodes.recorder import message_class
+    from rclpy.experimental import EventsExecutor
+    recorder = _recorder(context, tmp_path)
+    source = __import__('rclpy').create_node('source', context=context)
+    publishers = {topic: source.create_publisher(message_class(type_name), topic, PUBLISH_QOS)
+                  for topic, (type_name, _) in TOPICS.items()}
+    executor = EventsExecutor(context=context)
+    executor.add_node(recorder)
+    executor.add_node(source)
+    _spin(executor, 5.0, until=lambda: all(p.get_subscription_count() for p in
+                                           publishers.values()))
+    published = {topic: [] for topic in TOPICS}
+    for k in range(500):
+        for topic, (_, encode) in TOPICS.items():
+            data = encode(k)
+            publishers[topic].publish(data)
+            published[topic].append(data)
+        _spin(executor, 0.0005)
+    _spin(executor, 2.0, until=lambda: recorder.counters['received'] == 500 * len(TOPICS))
+    recorder.on_shutdown()
+    bag = open_bag(tmp_path / 'bag')
+    recorded = {topic: [] for topic in TOPICS}
+    for record in bag.scan():
+        recorded[record.topic].append((record.data, record.sequence, record.publish_time))
+    for topic in TOPICS:
+        assert [r[0] for r in recorded[topic]] == published[topic], topic
+        assert [r[1] for r in recorded[topic]] == list(range(1, 501)), topic  # no gap
+        assert [r[2] for r in recorded[topic]] == [k * T_NS for k in range(500)], topic
+    counts = dict.fromkeys(TOPICS, 500)
+    assert bag.metadata_counts() == bag.statistics_counts() == counts
+    assert {t: recorder.received[t] for t in TOPICS} == counts
+    custom = bag.metadata['custom_data']
+    assert all(custom[f'received {t}'] == '500' for t in TOPICS)
+    assert recorder.counters['dropped'] == 0
+    executor.shutdown()
+    recorder.destroy_node()
+    source.destroy_node()
+
+
+class _FullDisk:
+    """A stream whose writes fail as a full disk's do."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, data):
+        raise OSError(errno.ENOSPC, 'No space left on device')
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+@pytest.mark.ros
+def test_a_failing_disk_stops_the_recording_not_the_node(context, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    recorder = _recorder(context, tmp_path)
+    writer = recorder.writer
+    writer._writer._Writer__stream = _FullDisk(writer._stream)
+    recorder._write_batch([(1, recorder_intake(recorder), b'\0\1\0\0' + bytes(40), 1)])
+    recorder.on_flush()
+    assert recorder.fault.startswith('write failed: No space left')
+    level, message = recorder.diagnostic_level()
+    assert level == DiagnosticStatus.ERROR and 'not recording' in message
+    recorder.on_drain()  # still running: later messages are counted as dropped
+    recorder.on_shutdown()
+    recorder.destroy_node()
+
+
+def recorder_intake(recorder):
+    """Return a stand-in for an intake subscription of the state topic."""
+    class Intake:
+        topic = '/slave/joint_states'
+        type_name = 'sensor_msgs/msg/JointState'
+        stamped = True
+        channel_registered = False
+    return Intake()
+
+
+@pytest.mark.ros
+def test_recorder_start_up_checks(context, tmp_path):
+    (tmp_path / 'exists').mkdir()
+    with pytest.raises(ConfigError, match='never overwritten'):
+        _recorder(context, tmp_path, output=str(tmp_path / 'exists'))
+    with pytest.raises(ConfigError, match='start_topic'):
+        _recorder(context, tmp_path, start_topic='/not/recorded')
+    # an unwritable place: reported, not recording, but the node runs
+    recorder = _recorder(context, tmp_path, output='/proc/pneu_teleop_cannot_write/bag')
+    assert 'cannot create the bag' in recorder.fault
+    recorder.on_drain()
+    recorder.on_shutdown()
+    recorder.destroy_node()
