@@ -12,7 +12,7 @@ DEMO_OUT ?= demo_results
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_PYTHON_CHECK_FIELDS ?= 1
 
-.PHONY: venv demo test lint bench bench-graph clean
+.PHONY: venv demo test lint bench bench-graph bench-record clean
 
 venv: $(STAMP)
 
@@ -23,9 +23,12 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
+# The demo's bag is its own output: a new demo replaces it (the recorder never overwrites).
 demo: venv
 	mkdir -p $(DEMO_OUT)
-	$(VENV)/bin/pneu-teleop run config/paper/adaptive_predictive_ramp.yaml --plot $(DEMO_OUT)/graph_run.png --logs $(DEMO_OUT)/logs
+	rm -rf $(DEMO_OUT)/graph_run_bag
+	$(VENV)/bin/pneu-teleop run config/paper/adaptive_predictive_ramp.yaml --record $(DEMO_OUT)/graph_run_bag --logs $(DEMO_OUT)/logs
+	$(VENV)/bin/pneu-teleop analyze $(DEMO_OUT)/graph_run_bag --plot $(DEMO_OUT)/graph_run.png --csv $(DEMO_OUT)/graph_run.csv
 	$(VENV)/bin/pneu-teleop paper --out $(DEMO_OUT)
 
 test: venv
@@ -39,6 +42,9 @@ bench: venv
 
 bench-graph: venv
 	$(PY) benchmark/bench_graph.py
+
+bench-record: venv
+	$(PY) benchmark/bench_record.py
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build install log .pytest_cache

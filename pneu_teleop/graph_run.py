@@ -65,9 +65,11 @@ class Observer:
     Subscribe to the graph's topics and keep every sample.
 
     :param context: the rclpy context
+    :param lean: subscribe only to the state and the command (a recorded run is scored from
+        its bag; the observer then only gates the start and sees the end)
     """
 
-    def __init__(self, context):
+    def __init__(self, context, lean=False):
         self.node = rclpy.create_node('pneu_teleop_run_observer', context=context)
         self.samples = RunSamples()
         self.states = self.samples.states
@@ -82,19 +84,21 @@ class Observer:
         self.ready_since = None
         self.state_codec, self.pressure_codec = StateCodec(), PressureCodec()
         self.wrench_codec = WrenchCodec()
+        self.codec = WindowCodec(1, 1)
         self.recorded = [
             node.create_subscription(FluidPressure, TOPICS['command'], self._on_command,
-                                     RECORD_QOS, raw=True),
-            node.create_subscription(WrenchStamped, TOPICS['estimate'], self._on_estimate,
                                      RECORD_QOS, raw=True)]
-        self.codec = WindowCodec(1, 1)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        if lean:
+            return
+        self.recorded.append(node.create_subscription(
+            WrenchStamped, TOPICS['estimate'], self._on_estimate, RECORD_QOS, raw=True))
         self.recorded.append(node.create_subscription(
             JointTrajectory, TOPICS['reference'], self._on_reference, RECORD_QOS, raw=True))
         self.recorded.append(node.create_subscription(
             WrenchStamped, TOPICS['feedback'], self._on_feedback, RECORD_QOS, raw=True))
         self.recorded.append(node.create_subscription(
             WrenchStamped, TOPICS['force'], self._on_force, RECORD_QOS, raw=True))
-        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
 
     SETTLE = 0.3
 
@@ -278,7 +282,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop
     context = rclpy.Context()
     rclpy.init(context=context)
-    observer = Observer(context)
+    observer = Observer(context, lean=bool(record))
     executor = EventsExecutor(context=context)
     executor.add_node(observer.node)
     processes = {}

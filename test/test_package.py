@@ -21,7 +21,7 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXECUTABLES = ('master_reference', 'plant_simulator', 'controller', 'force_reflector',
-               'graph', 'pneu-teleop')
+               'graph', 'recorder', 'replay', 'pneu-teleop')
 
 
 @pytest.fixture(scope='module')

@@ -185,6 +185,7 @@ def _change_parameter_later(delay, results):
     """Set controller.mode_switch_blend through the parameter service, after a delay."""
     import rclpy
     from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     time.sleep(delay)
     context = rclpy.Context()
@@ -195,8 +196,11 @@ def _change_parameter_later(delay, results):
         if client.wait_for_service(timeout_sec=10.0):
             future = client.call_async(SetParameters.Request(
                 parameters=[Parameter('mode_switch_blend', value=0.07).to_parameter_msg()]))
-            rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            executor.spin_until_future_complete(future, timeout_sec=10.0)
             results.append(future.result().results[0].successful)
+            executor.shutdown()
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)

@@ -340,10 +340,11 @@ REFLECTOR_PARAMS = (
 
 RECORDER_PARAMS = (
     _p('output', STRING, '', '',
-       'Bag directory to create (never overwritten); empty: pneu_teleop_<date>_<time> in '
-       'the working directory', read_only=True),
+       'Bag directory to create (never overwritten); empty: '
+       'pneu_teleop_YYYY_MM_DD-HH_MM_SS in the working directory', read_only=True),
     _p('topics', STRING_ARRAY, list(RECORDED_TOPICS), '',
-       'Topics to record (the type of each is discovered from its publishers)',
+       'Topics to record (the types of DESIGN 3 are known; others are discovered from their '
+       'publishers)',
        read_only=True),
     _p('start_topic', STRING, '/slave/joint_states', '',
        'Subscribed last, once every other topic has a publisher (or after start_timeout): '

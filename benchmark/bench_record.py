@@ -1,0 +1,138 @@
+"""
+Benchmark recording: the real-time 1 kHz graph recorded, a bare writer, and kill losses.
+
+1. The real-time graph (one process per node, the 0.5 Hz sine of ``bench_graph.py``) runs
+   for ``--seconds`` (default 30) with the ``recorder`` in its own process; reported: the
+   messages per second it wrote, its CPU (of one core), drops (the recorder's dropped
+   counter, and gaps in every publisher's sequence numbers on the six control topics),
+   and the graph's CPU beside it.
+2. The writer alone: microseconds per message for :class:`~pneu_teleop.bag.writer.BagWriter`
+   writing the graph's mix of messages with a flush every 50 ms worth of samples.
+3. Kill losses: a 1 kHz source (``test/_publisher.py``), the recorder SIGKILLed ``--kills``
+   times (default 5) at random moments; for each, the time between the last recovered
+   message and the kill.
+
+Usage: python benchmark/bench_record.py [--seconds 30] [--kills 5]
+"""
+
+import argparse
+import os
+import pathlib
+import random
+import signal
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / 'test'))
+
+from pneu_teleop.bag.analysis import analyze  # noqa: E402
+from pneu_teleop.bag.recover import recover  # noqa: E402
+from pneu_teleop.bag.writer import BagWriter  # noqa: E402
+from pneu_teleop.core.config import load_scenario  # noqa: E402
+from pneu_teleop.graph_run import run_graph, start_process, stop_processes  # noqa: E402
+from pneu_teleop.nodes.common import TOPICS  # noqa: E402
+from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec  # noqa
+
+SINE = ['master_reference.trajectory=sine', 'master_reference.amplitude=0.01',
+        'master_reference.frequency=0.5']
+
+
+def graph(seconds, work):
+    """Record the real-time graph; return the figures."""
+    scenario = load_scenario(ROOT / 'config' / 'teleop.yaml',
+                             SINE + [f'master_reference.duration={float(seconds)}'])
+    bag = work / 'graph'
+    run = run_graph(scenario, duration=seconds, log_dir=work / 'logs', record=bag)
+    _, _, report = analyze(bag, duration=seconds)
+    topics = report['timing']['topics']
+    gaps = {topic: figures['sequence_gaps'] for topic, figures in topics.items()}
+    written = sum(report['counts'].values())
+    return {'messages_per_s': written / seconds, 'written': written,
+            'sequence_gaps': gaps, 'recorder_cpu_percent': run.cpu_percent.get('recorder'),
+            'cpu_percent': run.cpu_percent, 'dropped': _dropped(bag)}
+
+
+def _dropped(bag):
+    from pneu_teleop.bag.reader import open_bag
+    return int(open_bag(bag).metadata['custom_data']['dropped'])
+
+
+def writer_cost(samples, work):
+    """Microseconds per message for the bag writer alone."""
+    window = WindowCodec(21, 1_000_000).encode(0, [0.0] * 21, [0.0] * 21, [0.0] * 21)
+    payloads = {TOPICS['reference']: window,
+                TOPICS['state']: StateCodec().encode(0, 0.0, 0.0, 0.0),
+                TOPICS['command']: PressureCodec().encode(0, 0.0, 0.0),
+                TOPICS['force']: WrenchCodec().encode(0, 0.0, 0, 0, 0, 0, 0),
+                TOPICS['estimate']: WrenchCodec().encode(0, 0.0, 0, 0, 0, 0, 0),
+                TOPICS['feedback']: WrenchCodec().encode(0, 0.0, 0, 0, 0, 0, 0)}
+    from pneu_teleop.bag.format import KNOWN_TYPES, qos_profile
+    writer = BagWriter(work / 'writer')
+    for topic in payloads:
+        writer.add_topic(topic, KNOWN_TYPES[topic], [qos_profile()])
+    began = time.perf_counter()
+    for k in range(samples):
+        for topic, data in payloads.items():
+            writer.write(topic, data, k * 1_000_000, k * 1_000_000, k + 1)
+        if k % 50 == 49:
+            writer.flush()
+    writer.close()
+    return 1e6 * (time.perf_counter() - began) / (samples * len(payloads))
+
+
+def kill_losses(kills, work):
+    """SIGKILL the recorder at random moments; return the lost tail of each (ms)."""
+    source = start_process([sys.executable, str(ROOT / 'test' / '_publisher.py')],
+                           work / 'publisher.log', dict(os.environ))
+    rng = random.Random(7)
+    losses = []
+    try:
+        for index in range(kills):
+            bag = work / f'kill{index}'
+            command = [sys.executable, '-m', 'pneu_teleop.nodes.recorder', '--ros-args',
+                       '-p', f'output:={bag}', '-p', "start_topic:=''", '-p',
+                       "topics:=['/slave/pressure_command','/slave/force']"]
+            recorder = start_process(command, work / f'recorder{index}.log', dict(os.environ))
+            time.sleep(3.0 + rng.uniform(0.5, 3.0))
+            killed_at = time.time_ns()
+            os.killpg(recorder.pid, signal.SIGKILL)
+            recorder.wait()
+            report = recover(bag)
+            losses.append((killed_at - report.last_log_time) * 1e-6)
+    finally:
+        stop_processes({'publisher': source})
+    return losses
+
+
+def main():
+    """Run the three measurements and print them."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--seconds', type=float, default=30.0)
+    parser.add_argument('--kills', type=int, default=5)
+    args = parser.parse_args()
+    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    work = pathlib.Path(tempfile.mkdtemp(prefix='pneu_teleop_bench_record_'))
+    figures = graph(args.seconds, work)
+    print(f'recording the real-time graph for {args.seconds:g} s (one process per node):')
+    print(f'  written                 {figures["written"]} messages, '
+          f'{figures["messages_per_s"]:.0f} per second')
+    print(f'  recorder CPU            {figures["recorder_cpu_percent"]:.1f} % of one core')
+    print(f'  dropped by the recorder {figures["dropped"]}')
+    print('  sequence gaps           ' + ', '.join(
+        f'{topic} {gaps}' for topic, gaps in figures['sequence_gaps'].items()))
+    print('  CPU of every process    ' + ', '.join(
+        f'{name} {value:.0f} %' for name, value in sorted(figures['cpu_percent'].items())))
+    cost = writer_cost(20_000, work)
+    print(f'bag writer alone: {cost:.2f} us per message (graph mix, flush every 50 samples)')
+    losses = kill_losses(args.kills, work)
+    print(f'recorder SIGKILLed {len(losses)} times: lost tail ' +
+          ', '.join(f'{loss:.0f}' for loss in losses) +
+          f' ms (max {max(losses):.0f} ms; bound 100 ms)')
+
+
+if __name__ == '__main__':
+    main()
