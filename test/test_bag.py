@@ -328,3 +328,37 @@ def test_recorder_start_up_checks(context, tmp_path):
     recorder.on_drain()
     recorder.on_shutdown()
     recorder.destroy_node()
+
+
+@pytest.mark.ros
+def test_recorder_and_replay_parameters_through_the_services(context, tmp_path):
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import Parameter
+    from pneu_teleop.nodes.replay import ReplayNode
+    recorder = _recorder(context, tmp_path)
+    topics = recorder.describe_parameter('topics')
+    assert topics.type == ParameterType.PARAMETER_STRING_ARRAY and topics.read_only
+    result = recorder.set_parameters([Parameter('flush_period', value=0.01)])[0]
+    assert not result.successful and 'read-only' in result.reason
+    recorder.on_shutdown()
+    recorder.destroy_node()
+    bag = tmp_path / 'offline'
+    main(['simulate', str(RAMP), '--record', str(bag), '--set', 'master_reference.duration=0.2'])
+    replay = ReplayNode(context=context, parameter_overrides=[
+        Parameter('bag', value=str(bag)), Parameter('start_delay', value=0.0)])
+    assert sorted(replay.topics) == sorted(open_bag(bag).topics)
+    assert not replay.set_parameters([Parameter('rate', value=0.0)])[0].successful
+    assert replay.set_parameters([Parameter('rate', value=50.0)])[0].successful
+    from rclpy.experimental import EventsExecutor
+    executor = EventsExecutor(context=context)
+    executor.add_node(replay)
+    _spin(executor, 10.0, until=lambda: replay.finished)
+    assert replay.finished and replay.counters['published'] == 6 * 200
+    executor.shutdown()
+    replay.destroy_node()
+    with pytest.raises(ConfigError, match='replay.topics'):
+        ReplayNode(context=context, parameter_overrides=[
+            Parameter('bag', value=str(bag)), Parameter('topics', value=['/not/there'])])
+    with pytest.raises(ConfigError, match='replay.bag'):
+        ReplayNode(context=context, parameter_overrides=[
+            Parameter('bag', value=str(tmp_path / 'none'))])

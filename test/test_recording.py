@@ -90,6 +90,16 @@ def test_killed_recorder_recovers_a_gapless_prefix_within_the_bound(tmp_path):
                 assert report.messages > 1000
                 lost = (killed_at - report.last_log_time) * 1e-9
                 assert lost <= LOSS_BOUND_S, f'lost the last {lost * 1e3:.0f} ms'
+        # SIGTERM, by contrast, closes the bag: index, summary and metadata.yaml
+        bag = tmp_path / 'terminated'
+        recorder = start_process(_recorder_command(bag), tmp_path / 'terminated.log',
+                                 dict(os.environ))
+        time.sleep(4.0)
+        os.killpg(recorder.pid, signal.SIGTERM)
+        assert recorder.wait(timeout=20) == 0
+        closed = open_bag(bag)
+        assert closed.metadata is not None and sum(closed.metadata_counts().values()) > 1000
+        assert recover(bag).already_valid
     finally:
         stop_processes({'publisher': source})
     assert source.returncode == 0

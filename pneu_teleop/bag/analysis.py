@@ -262,9 +262,14 @@ def timing_figures(bag_run, scenario):
         figures.update({f'interarrival_{k}': v
                         for k, v in _percentiles(list(arrivals)).items()})
         topics[TOPICS[key]] = figures
-    state_times = {stamp: log for stamp, log, _ in bag_run.receipts.get('state', [])}
-    latencies = [(log - state_times[stamp]) * 1e-9
-                 for stamp, log, _ in bag_run.receipts.get('command', [])
+    state_times = {}
+    for stamp, log, _ in bag_run.receipts.get('state', []):
+        state_times.setdefault(stamp, log)
+    answered = {}
+    for stamp, log, _ in bag_run.receipts.get('command', []):
+        # the first answer only: a latched fault repeats the last stamp's safe command
+        answered.setdefault(stamp, log)
+    latencies = [(log - state_times[stamp]) * 1e-9 for stamp, log in answered.items()
                  if stamp in state_times and log >= state_times[stamp]]
     return {'topics': topics, 'state_to_command': _percentiles(latencies)}
 
