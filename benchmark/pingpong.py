@@ -48,7 +48,7 @@ def main():
 
         def answer(reply):
             latency = (node.get_clock().now().nanoseconds - stamp_ns(reply.header.stamp)) * 1e-9
-            stats.latencies.append(latency)
+            stats.add_latency(latency)
 
         node.create_subscription(FluidPressure, '/bench/pong', answer, CONTROL_QOS)
         node.create_timer(0.001, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -353,3 +353,29 @@ def test_start_up_without_reference_is_safe_but_not_a_fault(context):
         assert node.last_answer[1] != 0.0  # running
     finally:
         node.destroy_node()
+
+
+def test_loop_statistics_are_exact_to_half_a_microsecond_and_slide():
+    import random
+    from pneu_teleop.nodes.common import LoopStats
+    rng = random.Random(3)
+    stats = LoopStats(0.001, window=1000)
+    periods = [0.001 + rng.gauss(0.0, 5e-5) + (0.003 if i % 250 == 0 else 0.0)
+               for i in range(5000)]
+    now = 0.0
+    stats.tick(now)
+    for period in periods:
+        now += period
+        stats.tick(now, latency=period * 0.3)
+    # the window: the last 1000 to 2000 samples; after 5000 the current 1000 and the 1000
+    # before them
+    recent = sorted(abs(p - 0.001) for p in periods[-2000:])
+    figures = stats.summary()
+    for percent, key in ((50, 'period_error_p50_ms'), (99, 'period_error_p99_ms')):
+        exact = recent[math.ceil(percent / 100 * len(recent)) - 1]
+        assert abs(figures[key] * 1e-3 - exact) <= 0.5e-6, key
+    assert figures['period_error_max_ms'] == pytest.approx(1e3 * recent[-1])
+    assert figures['rate_hz'] == pytest.approx(2000 / sum(periods[-2000:]))
+    assert figures['overruns'] == 20  # over the whole run: every 250th period is 4 ms
+    assert figures['latency_p999_ms'] == pytest.approx(
+        1e3 * 0.3 * sorted(periods[-2000:])[math.ceil(99.9 / 100 * 2000) - 1], abs=1e-3)

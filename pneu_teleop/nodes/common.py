@@ -13,6 +13,7 @@ sample (or, in lockstep, the one whose stamp they wait for), so no backlog adds 
 ``/diagnostics`` uses the ROS default (RELIABLE, KEEP_LAST 10).
 """
 
+import array
 import bisect
 import faulthandler
 import math
@@ -22,6 +23,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.errors import ConfigError
@@ -141,12 +143,91 @@ def finite(*values):
     return all(map(math.isfinite, values))
 
 
+class Histogram:
+    """
+    Counts of durations in fixed bins: O(1) to add, percentiles in microseconds to compute.
+
+    Bins are 1 us wide up to 10 ms, then 100 us wide up to 1 s (larger values land in the
+    last bin; the maximum is kept exactly). A percentile is the centre of the bin that holds
+    it, so it is exact to half a bin (0.5 us below 10 ms). Unlike sorting the samples, the
+    cost of a summary does not grow with the run: a loop's statistics never stall the loop.
+    """
+
+    FINE = 10_000         # 1 us bins: [0, 10 ms)
+    COARSE = 9_900        # 100 us bins: [10 ms, 1 s)
+
+    def __init__(self):
+        self.counts = array.array('q', bytes(8 * (self.FINE + self.COARSE)))
+        self.count = 0
+        self.total = 0.0
+        self.maximum = 0.0
+
+    def add(self, seconds):
+        """
+        Count one value.
+
+        :param seconds: the value (s); negative values count as 0
+        """
+        micros = seconds * 1e6
+        if micros < self.FINE:
+            index = int(micros) if micros > 0 else 0
+        else:
+            index = min(self.FINE + int((micros - self.FINE) * 0.01),
+                        self.FINE + self.COARSE - 1)
+        self.counts[index] += 1
+        self.count += 1
+        self.total += seconds
+        if seconds > self.maximum:
+            self.maximum = seconds
+
+    def merged(self, other):
+        """
+        Return the counts of this and another histogram, as a numpy array.
+
+        :param other: a :class:`Histogram` or ``None``
+        :returns: the counts
+        """
+        counts = np.frombuffer(self.counts, dtype=np.int64)
+        if other is not None:
+            counts = counts + np.frombuffer(other.counts, dtype=np.int64)
+        return counts
+
+    @classmethod
+    def centre(cls, index):
+        """
+        Return the centre of a bin (s).
+
+        :param index: the bin
+        :returns: seconds
+        """
+        if index < cls.FINE:
+            return (index + 0.5) * 1e-6
+        return (cls.FINE + (index - cls.FINE + 0.5) * 100.0) * 1e-6
+
+
+def _histogram_percentiles(counts, percents, maximum):
+    total = int(counts.sum())
+    if total == 0:
+        return [None] * len(percents)
+    cumulative = np.cumsum(counts)
+    values = []
+    for percent in percents:
+        rank = max(1, math.ceil(percent / 100.0 * total))
+        index = int(np.searchsorted(cumulative, rank))
+        values.append(min(Histogram.centre(index), maximum))
+    return values
+
+
 class LoopStats:
     """
     Period, duration and latency statistics of a node's main loop, over a sliding window.
 
+    The window holds the last ``window`` to ``2 window`` samples (two histograms: the current
+    one and the one before). Adding a sample and summarising cost the same whatever the
+    window, so a long window (the benchmark covers whole runs) never stalls the loop.
+
     :param period: the nominal period T (s)
-    :param window: how many samples the percentiles cover
+    :param window: how many samples the percentiles cover (at least)
     """
 
     def __init__(self, period, window=2000):
@@ -156,14 +237,33 @@ class LoopStats:
 
     def reset(self):
         """Forget everything."""
-        self.periods = []
-        self.durations = []
-        self.latencies = []
+        self._current = {name: Histogram() for name in ('error', 'duration', 'latency')}
+        self._previous = dict.fromkeys(self._current)
+        self._period_sum = 0.0
+        self._period_count = 0
+        self._previous_period = (0.0, 0)
         self.count = 0
         self.overruns = 0
         self.skipped = 0
         self._last = None
-        self._started = None
+
+    def add_latency(self, seconds):
+        """
+        Record a latency measured apart from a loop iteration.
+
+        :param seconds: input-to-output latency (s)
+        """
+        self._add('latency', seconds)
+
+    def _add(self, name, value):
+        histogram = self._current[name]
+        if histogram.count >= self.window:
+            self._previous[name] = histogram
+            histogram = self._current[name] = Histogram()
+            if name == 'error':
+                self._previous_period = (self._period_sum, self._period_count)
+                self._period_sum, self._period_count = 0.0, 0
+        histogram.add(value)
 
     def tick(self, now, duration=None, latency=None, skipped=0):
         """
@@ -176,18 +276,26 @@ class LoopStats:
         """
         if self._last is not None:
             period = now - self._last
-            _push(self.periods, period, self.window)
+            self._add('error', abs(period - self.period))
+            self._period_sum += period
+            self._period_count += 1
             if period > 1.5 * self.period:
                 self.overruns += 1
-        else:
-            self._started = now
         self._last = now
         self.count += 1
         self.skipped += skipped
         if duration is not None:
-            _push(self.durations, duration, self.window)
+            self._add('duration', duration)
         if latency is not None:
-            _push(self.latencies, latency, self.window)
+            self._add('latency', latency)
+
+    def _figures(self, name, percents):
+        current, previous = self._current[name], self._previous[name]
+        if current.count == 0 and previous is None:
+            return [None] * len(percents), 0.0, 0
+        counts = current.merged(previous)
+        maximum = max(current.maximum, previous.maximum if previous else 0.0)
+        return _histogram_percentiles(counts, percents, maximum), maximum, int(counts.sum())
 
     def summary(self):
         """
@@ -197,35 +305,22 @@ class LoopStats:
         """
         figures = {'samples': self.count, 'overruns': self.overruns,
                    'ticks_skipped': self.skipped}
-        if self.periods:
-            ordered = sorted(self.periods)
-            mean = sum(ordered) / len(ordered)
-            errors = sorted(abs(p - self.period) for p in ordered)
+        (p50, p99), maximum, count = self._figures('error', (50, 99))
+        if count:
+            total = self._period_sum + self._previous_period[0]
+            periods = self._period_count + self._previous_period[1]
+            mean = total / periods
             figures.update(rate_hz=1.0 / mean if mean > 0 else 0.0,
-                           period_error_p50_ms=1e3 * _percentile(errors, 50),
-                           period_error_p99_ms=1e3 * _percentile(errors, 99),
-                           period_error_max_ms=1e3 * errors[-1])
-        if self.durations:
-            ordered = sorted(self.durations)
-            figures.update(work_p50_ms=1e3 * _percentile(ordered, 50),
-                           work_p99_ms=1e3 * _percentile(ordered, 99))
-        if self.latencies:
-            ordered = sorted(self.latencies)
-            figures.update(latency_p50_ms=1e3 * _percentile(ordered, 50),
-                           latency_p99_ms=1e3 * _percentile(ordered, 99),
-                           latency_p999_ms=1e3 * _percentile(ordered, 99.9))
+                           period_error_p50_ms=1e3 * p50, period_error_p99_ms=1e3 * p99,
+                           period_error_max_ms=1e3 * maximum)
+        (p50, p99), _, count = self._figures('duration', (50, 99))
+        if count:
+            figures.update(work_p50_ms=1e3 * p50, work_p99_ms=1e3 * p99)
+        (p50, p99, p999), _, count = self._figures('latency', (50, 99, 99.9))
+        if count:
+            figures.update(latency_p50_ms=1e3 * p50, latency_p99_ms=1e3 * p99,
+                           latency_p999_ms=1e3 * p999)
         return figures
-
-
-def _push(values, value, window):
-    values.append(value)
-    if len(values) > 2 * window:
-        del values[:-window]
-
-
-def _percentile(ordered, percent):
-    index = min(len(ordered) - 1, max(0, math.ceil(percent / 100.0 * len(ordered)) - 1))
-    return ordered[index]
 
 
 class TeleopNode(Node):
@@ -499,6 +594,22 @@ def run_nodes(factories, args=None):
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
     return code
+
+
+def due_sample(elapsed_ns, period_ns):
+    """
+    Return the sample a real-time tick serves.
+
+    A steady timer wakes a few microseconds early or late, and a loaded machine may delay
+    it further. A tick up to T/4 early still serves its own sample, and a tick up to 3 T / 4
+    late too (it publishes that sample late rather than skip it); only a tick later than
+    that finds the next sample due, and the loop catches up (``ticks_skipped``).
+
+    :param elapsed_ns: steady time since sample 0 (ns)
+    :param period_ns: T (ns)
+    :returns: k
+    """
+    return (elapsed_ns + period_ns // 4) // period_ns
 
 
 def sample_index(nanoseconds, period_ns):

@@ -29,8 +29,8 @@ from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index, TeleopNode,
-    TOPICS)
+    CONTROL_QOS, due_sample, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index,
+    TeleopNode, TOPICS)
 from pneu_teleop.nodes.wire import StateCodec, WindowCodec, WrenchCodec
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -153,7 +153,7 @@ class MasterReferenceNode(TeleopNode):
         now_ns = self.steady.now().nanoseconds
         if self.started_ns is None:
             return  # waiting for the slave's first sample
-        k = (now_ns - self.started_ns + self.period_ns // 2) // self.period_ns  # nearest
+        k = due_sample(now_ns - self.started_ns, self.period_ns)
         skipped = max(0, k - self.published_up_to - 1) if self.published_up_to >= 0 else 0
         self.publish_window(k + 1, self.epoch_ns + (k + 1) * self.period_ns)
         self.loop.tick(now_ns * 1e-9, skipped=skipped)

@@ -33,7 +33,8 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, finite, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns, TeleopNode,
+    CONTROL_QOS, due_sample, finite, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns,
+    TeleopNode,
     TOPICS)
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WrenchCodec
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -145,9 +146,7 @@ class PlantSimulatorNode(TeleopNode):
             self._publish_sample(0.0)
             self.loop.tick(now_ns * 1e-9)
             return
-        # nearest sample: the timer is phase-aligned with the grid, so a tick a few us early
-        # must not count as the previous sample (and the next as a skipped one)
-        due = (now_ns - self.start_steady_ns + self.period_ns // 2) // self.period_ns
+        due = due_sample(now_ns - self.start_steady_ns, self.period_ns)
         previous = self.k
         skipped = 0
         while self.k < due:
