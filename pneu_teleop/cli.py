@@ -253,15 +253,19 @@ def cmd_run(args, out):
         out.flush()
     try:
         run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
-                        duration=args.duration, log_dir=args.logs, record=args.record)
+                        duration=args.duration, log_dir=args.logs, record=args.record,
+                        observe_forces=bool(args.plot))
     except GraphError as error:
         raise CommandError(str(error)) from None
     timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
               for node, figures in sorted(run.timing.items())}
     if args.plot:
-        from pneu_teleop.plotting import plot_run
-        plot_run(run.trajectories(), args.plot,
-                 title=f'{args.file}: ROS 2 graph, {time_base}, {layout}')
+        from pneu_teleop.plotting import plot_bag, plot_run
+        title = f'{args.file}: ROS 2 graph, {time_base}, {layout}'
+        if args.record:
+            plot_bag(run, scenario, args.plot, title=title)
+        else:
+            plot_run(run.trajectories(), args.plot, title=title)
     if args.json:
         json.dump({'scenario': str(args.file), 'overrides': list(args.set),
                    'lockstep': args.lockstep, 'composed': args.composed,

@@ -67,9 +67,12 @@ class Observer:
     :param context: the rclpy context
     :param lean: subscribe only to the state and the command (a recorded run is scored from
         its bag; the observer then only gates the start and sees the end)
+    :param forces: also the measured and the reflected force (for plots): every topic the
+        observer takes costs the graph a delivery to another process per sample, a third of
+        the lockstep speed for all six
     """
 
-    def __init__(self, context, lean=False):
+    def __init__(self, context, lean=False, forces=True):
         self.node = rclpy.create_node('pneu_teleop_run_observer', context=context)
         self.samples = RunSamples()
         self.states = self.samples.states
@@ -95,6 +98,8 @@ class Observer:
             WrenchStamped, TOPICS['estimate'], self._on_estimate, RECORD_QOS, raw=True))
         self.recorded.append(node.create_subscription(
             JointTrajectory, TOPICS['reference'], self._on_reference, RECORD_QOS, raw=True))
+        if not forces:
+            return
         self.recorded.append(node.create_subscription(
             WrenchStamped, TOPICS['feedback'], self._on_feedback, RECORD_QOS, raw=True))
         self.recorded.append(node.create_subscription(
@@ -241,7 +246,7 @@ def clean_shared_memory():
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
-              progress=None, record=None):
+              progress=None, record=None, observe_forces=False):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -256,6 +261,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :param progress: ``None`` or a function ``progress(done, total)`` in samples
     :param record: a bag directory: run the ``recorder`` too (its own process) and score
         the run from the bag
+    :param observe_forces: without ``record``, also observe the measured and reflected
+        forces (``GraphRun.force``, ``feedback``; NaN otherwise), as plots need
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
@@ -282,7 +289,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop
     context = rclpy.Context()
     rclpy.init(context=context)
-    observer = Observer(context, lean=bool(record))
+    observer = Observer(context, lean=bool(record), forces=observe_forces)
     executor = EventsExecutor(context=context)
     executor.add_node(observer.node)
     processes = {}

@@ -159,7 +159,6 @@ class Histogram:
     def __init__(self):
         self.counts = array.array('q', bytes(8 * (self.FINE + self.COARSE)))
         self.count = 0
-        self.total = 0.0
         self.maximum = 0.0
 
     def add(self, seconds):
@@ -169,14 +168,14 @@ class Histogram:
         :param seconds: the value (s); negative values count as 0
         """
         micros = seconds * 1e6
-        if micros < self.FINE:
-            index = int(micros) if micros > 0 else 0
+        if 0.0 < micros < self.FINE:
+            self.counts[int(micros)] += 1
+        elif micros <= 0.0:
+            self.counts[0] += 1
         else:
-            index = min(self.FINE + int((micros - self.FINE) * 0.01),
-                        self.FINE + self.COARSE - 1)
-        self.counts[index] += 1
+            self.counts[min(self.FINE + int((micros - self.FINE) * 0.01),
+                            self.FINE + self.COARSE - 1)] += 1
         self.count += 1
-        self.total += seconds
         if seconds > self.maximum:
             self.maximum = seconds
 
@@ -258,11 +257,7 @@ class LoopStats:
     def _add(self, name, value):
         histogram = self._current[name]
         if histogram.count >= self.window:
-            self._previous[name] = histogram
-            histogram = self._current[name] = Histogram()
-            if name == 'error':
-                self._previous_period = (self._period_sum, self._period_count)
-                self._period_sum, self._period_count = 0.0, 0
+            histogram = self._rotate(name)
         histogram.add(value)
 
     def tick(self, now, duration=None, latency=None, skipped=0):
@@ -274,20 +269,33 @@ class LoopStats:
         :param latency: input-to-output latency (s), when it applies
         :param skipped: samples the loop had to catch up on
         """
-        if self._last is not None:
-            period = now - self._last
-            self._add('error', abs(period - self.period))
+        last = self._last
+        self._last = now
+        self.count += 1
+        if skipped:
+            self.skipped += skipped
+        if last is not None:
+            period = now - last
+            errors = self._current['error']
+            if errors.count >= self.window:
+                errors = self._rotate('error')
+            errors.add(period - self.period if period > self.period else self.period - period)
             self._period_sum += period
             self._period_count += 1
             if period > 1.5 * self.period:
                 self.overruns += 1
-        self._last = now
-        self.count += 1
-        self.skipped += skipped
         if duration is not None:
             self._add('duration', duration)
         if latency is not None:
             self._add('latency', latency)
+
+    def _rotate(self, name):
+        self._previous[name] = self._current[name]
+        histogram = self._current[name] = Histogram()
+        if name == 'error':
+            self._previous_period = (self._period_sum, self._period_count)
+            self._period_sum, self._period_count = 0.0, 0
+        return histogram
 
     def _figures(self, name, percents):
         current, previous = self._current[name], self._previous[name]
