@@ -196,6 +196,13 @@ def cmd_replay(args, out):
     return main(ros_args)
 
 
+def _report_options(parser, rows):
+    parser.add_argument('--json', action='store_true', help='print JSON')
+    parser.add_argument('--csv', metavar='CSV', help=f'write {rows} as CSV')
+    parser.add_argument('--duration', type=float, metavar='S',
+                        help="seconds to score (default: the recorded scenario's duration)")
+
+
 def add_parsers(verbs):
     """
     Add the bag verbs to the ``pneu-teleop`` parser.
@@ -204,19 +211,13 @@ def add_parsers(verbs):
     """
     analyze_parser = verbs.add_parser('analyze', help='metrics, timing and plots from a bag')
     analyze_parser.add_argument('bag', help='bag directory')
-    analyze_parser.add_argument('--json', action='store_true', help='print JSON')
     analyze_parser.add_argument('--plot', metavar='PNG', help='write a figure of the run')
-    analyze_parser.add_argument('--csv', metavar='CSV', help='write every sample as CSV')
-    analyze_parser.add_argument('--duration', type=float, metavar='S',
-                                help="seconds to score (default: the scenario's duration)")
+    _report_options(analyze_parser, 'every sample')
     analyze_parser.set_defaults(handler=cmd_analyze)
 
     compare_parser = verbs.add_parser('compare', help='metrics of several bags side by side')
     compare_parser.add_argument('bags', nargs='+', help='bag directories')
-    compare_parser.add_argument('--json', action='store_true', help='print JSON')
-    compare_parser.add_argument('--csv', metavar='CSV', help='write one row per bag')
-    compare_parser.add_argument('--duration', type=float, metavar='S',
-                                help="seconds to score (default: each scenario's duration)")
+    _report_options(compare_parser, 'one row per bag')
     compare_parser.set_defaults(handler=cmd_compare)
 
     recover_parser = verbs.add_parser('recover', help='repair the bag of a killed recorder')

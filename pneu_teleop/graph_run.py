@@ -26,7 +26,8 @@ from pneu_teleop.core.config import parameter_file_text
 from pneu_teleop.core.parameters import NODES
 from pneu_teleop.nodes.common import RECORD_QOS, TOPICS
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
-from pneu_teleop.runs import assemble, GraphRun, RunSamples  # noqa: F401 GraphRun re-exported
+from pneu_teleop.runs import (  # noqa: F401 GraphRun re-exported
+    assemble, GraphRun, RunSamples, take_diagnostics)
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
@@ -164,17 +165,7 @@ class Observer:
             self.samples.feedback[decoded[0]] = decoded[1]
 
     def _on_diagnostics(self, message):
-        for status in message.status:
-            if status.name.startswith('pneu_teleop/'):
-                self.diagnostics[status.name.split('/', 1)[1]] = {
-                    item.key: _number(item.value) for item in status.values}
-
-
-def _number(text):
-    try:
-        return float(text) if any(c in text for c in '.en') else int(text)
-    except ValueError:
-        return text
+        take_diagnostics(message, self.diagnostics)
 
 
 def start_process(command, log_path, env):

@@ -41,17 +41,20 @@ def _save(plt, fig, path, title):
     plt.close(fig)
 
 
-def plot_run(trajectories, path, title=''):
+def plot_run(trajectories, path, title='', feedback=None):
     """
     Plot one run: position and reference, tracking error, pressure, force and estimate.
 
     :param trajectories: a :class:`~pneu_teleop.core.simulation.Trajectories`
     :param path: the PNG to write
     :param title: the figure title
+    :param feedback: ``None``, or (label, target, reflected) for a fifth panel: the force
+        reflected to the master beside what it should be
     """
     plt = _pyplot()
     t = trajectories.time
-    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    panels = 4 if feedback is None else 5
+    fig, axes = plt.subplots(panels, 1, figsize=(8, 9 if panels == 4 else 11), sharex=True)
     axes[0].plot(t, trajectories.x1_ref * 1e3, label='reference x1D', **REFERENCE_STYLE)
     axes[0].plot(t, trajectories.x1 * 1e3, label='position x1', **STYLES[0])
     axes[0].set_ylabel('position (mm)')
@@ -63,7 +66,12 @@ def plot_run(trajectories, path, title=''):
     axes[3].plot(t, trajectories.disturbance, label='disturbance d', **REFERENCE_STYLE)
     axes[3].plot(t, trajectories.estimate, label='estimate', **STYLES[0])
     axes[3].set_ylabel('force (N)')
-    axes[3].set_xlabel('time (s)')
+    if feedback is not None:
+        label, target, reflected = feedback
+        axes[4].plot(t, target, label=label, **REFERENCE_STYLE)
+        axes[4].plot(t, reflected, label='reflected to the master', **STYLES[0])
+        axes[4].set_ylabel('feedback (N)')
+    axes[-1].set_xlabel('time (s)')
     for axis in axes:
         axis.grid(True, alpha=0.3)
         if axis.get_legend_handles_labels()[0]:
@@ -109,39 +117,17 @@ def plot_bag(run, scenario, path, title=''):
     """
     Plot a recorded run: the five panels a control engineer reads first.
 
-    Reference and position; tracking error; pressure command, issued and applied; the
-    measured disturbance and its estimate; the reflected force beside ``force_scale`` times
-    its input.
+    Reference and position; tracking error; pressure command, issued and applied (the
+    plant's effort / A); the measured disturbance and its estimate; the reflected force
+    beside ``force_scale`` times its input.
 
     :param run: a :class:`~pneu_teleop.runs.GraphRun`, as from ``analyze``
     :param scenario: its scenario (the reflector's scale and source)
     :param path: the PNG to write
     :param title: the figure title
     """
-    plt = _pyplot()
-    t = run.time
-    applied = np.append(run.applied[1:], np.nan)
-    fig, axes = plt.subplots(5, 1, figsize=(8, 11), sharex=True)
-    axes[0].plot(t, run.x1_ref * 1e3, label='reference x1D', **REFERENCE_STYLE)
-    axes[0].plot(t, run.x1 * 1e3, label='position x1', **STYLES[0])
-    axes[0].set_ylabel('position (mm)')
-    axes[1].plot(t, (run.x1_ref - run.x1) * 1e3, **STYLES[0])
-    axes[1].set_ylabel('error x1D - x1 (mm)')
-    axes[2].plot(t, run.command, label='issued u_k', **STYLES[0])
-    axes[2].plot(t, applied, label='applied (plant effort / A)', **STYLES[2])
-    axes[2].set_ylabel('pressure (Pa)')
-    axes[3].plot(t, run.force, label='measured force d', **REFERENCE_STYLE)
-    axes[3].plot(t, run.estimate, label='estimate', **STYLES[0])
-    axes[3].set_ylabel('disturbance (N)')
     reflector = scenario.reflector
     source = run.estimate if reflector.source == 'estimate' else run.force
-    axes[4].plot(t, reflector.force_scale * source,
-                 label=f'{reflector.force_scale:g} x {reflector.source}', **REFERENCE_STYLE)
-    axes[4].plot(t, run.feedback, label='reflected to the master', **STYLES[0])
-    axes[4].set_ylabel('feedback (N)')
-    axes[4].set_xlabel('time (s)')
-    for axis in axes:
-        axis.grid(True, alpha=0.3)
-        if axis.get_legend_handles_labels()[0]:
-            axis.legend(loc='best', fontsize=8)
-    _save(plt, fig, path, title)
+    plot_run(run.trajectories(), path, title, feedback=(
+        f'{reflector.force_scale:g} x {reflector.source}', reflector.force_scale * source,
+        run.feedback))

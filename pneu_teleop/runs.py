@@ -158,3 +158,23 @@ def reference_at(references, stamps, period_ns):
         offset = max(0, (stamp - start + period_ns // 2) // period_ns)
         values[index] = window[min(offset, len(window) - 1)]
     return values
+
+
+def take_diagnostics(message, latest):
+    """
+    Keep the figures each pneu_teleop node reported in a ``DiagnosticArray``.
+
+    :param message: the ``diagnostic_msgs/DiagnosticArray``
+    :param latest: {node: {key: value}}, updated with this message's statuses
+    """
+    for status in message.status:
+        if status.name.startswith('pneu_teleop/'):
+            latest[status.name.split('/', 1)[1]] = {
+                item.key: _number(item.value) for item in status.values}
+
+
+def _number(text):
+    try:
+        return float(text) if any(c in text for c in '.en') else int(text)
+    except ValueError:
+        return text

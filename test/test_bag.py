@@ -206,14 +206,6 @@ def test_analyze_outputs(tmp_path, capsys):
 
 # the recorder node, in-process -------------------------------------------------------------
 
-@pytest.fixture
-def context():
-    import rclpy
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
 
 def _spin(executor, seconds, until=None):
     from rclpy.task import Future

@@ -33,14 +33,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 T_NS = 1_000_000
 
 
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 class Spinner:
     """Spin nodes in a background thread for service calls."""
 

@@ -26,7 +26,7 @@ from pneu_teleop.core.config import load_scenario, parse_parameter_text
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.nodes.common import TOPICS
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
-from pneu_teleop.runs import assemble, RunSamples
+from pneu_teleop.runs import assemble, RunSamples, take_diagnostics
 
 # topics published once per sample by a single node: the sequence and stamp-grid checks
 PERIODIC = ('reference', 'state', 'command', 'force', 'estimate', 'feedback')
@@ -124,18 +124,7 @@ def _parameter_changes(record):
 def _diagnostics(record, latest):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
-    message = deserialize_message(record.data, DiagnosticArray)
-    for status in message.status:
-        if status.name.startswith('pneu_teleop/'):
-            latest[status.name.split('/', 1)[1]] = {
-                item.key: _number(item.value) for item in status.values}
-
-
-def _number(text):
-    try:
-        return float(text) if any(c in text for c in '.en') else int(text)
-    except ValueError:
-        return text
+    take_diagnostics(deserialize_message(record.data, DiagnosticArray), latest)
 
 
 def analyze(path, duration=None):
