@@ -124,7 +124,9 @@ def test_lockstep_bag_analyzes_exactly_as_simulate(lockstep_bag):
         assert np.array_equal(getattr(scored, name), getattr(offline.trajectories, name)), name
     assert bag_run.mode == 'lockstep'
     for topic in ('reference', 'state', 'command', 'force', 'estimate', 'feedback'):
-        assert report['timing']['topics'][TOPICS[topic]]['sequence_gaps'] == 0, topic
+        figures = report['timing']['topics'][TOPICS[topic]]
+        assert figures['sequence_gaps'] == 0, topic
+        assert figures['samples_missing_on_grid'] == 0, topic  # every node, every sample
 
 
 def test_lockstep_bag_counts_agree_and_every_reader_reads_it(lockstep_bag):
