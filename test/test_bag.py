@@ -340,12 +340,24 @@ def test_recorder_and_replay_parameters_through_the_services(context, tmp_path):
         Parameter('bag', value=str(bag)), Parameter('start_delay', value=0.0)])
     assert sorted(replay.topics) == sorted(open_bag(bag).topics)
     assert not replay.set_parameters([Parameter('rate', value=0.0)])[0].successful
-    assert replay.set_parameters([Parameter('rate', value=50.0)])[0].successful
+    assert replay.set_parameters([Parameter('rate', value=2.0)])[0].successful
     from rclpy.experimental import EventsExecutor
+    from rosgraph_msgs.msg import Clock
+    clocks = []
+    listener = __import__('rclpy').create_node('clock_listener', context=context)
+    listener.create_subscription(Clock, '/clock', clocks.append, 10)
     executor = EventsExecutor(context=context)
     executor.add_node(replay)
+    executor.add_node(listener)
+    began = time.monotonic()
     _spin(executor, 10.0, until=lambda: replay.finished)
     assert replay.finished and replay.counters['published'] == 6 * 200
+    assert time.monotonic() - began >= 0.199 / 2.0  # the bag's 0.2 s at twice the speed
+    _spin(executor, 0.1)
+    stamps = [c.clock.sec * 10 ** 9 + c.clock.nanosec for c in clocks]
+    assert len(stamps) >= 3 and stamps == sorted(stamps)  # bag time, for use_sim_time nodes
+    assert 0 <= stamps[0] and stamps[-1] <= 0.25e9
+    listener.destroy_node()
     executor.shutdown()
     replay.destroy_node()
     with pytest.raises(ConfigError, match='replay.topics'):
