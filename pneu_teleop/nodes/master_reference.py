@@ -29,8 +29,8 @@ from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, due_sample, finite, JOINT, LoopStats, PUBLISH_QOS, run_nodes, sample_index,
-    TeleopNode, TOPICS)
+    CONTROL_QOS, due_sample, finite, input_qos, JOINT, LoopStats, PUBLISH_QOS, run_nodes,
+    sample_index, TeleopNode, TOPICS)
 from pneu_teleop.nodes.wire import StateCodec, WindowCodec, WrenchCodec
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -78,7 +78,7 @@ class MasterReferenceNode(TeleopNode):
         self.first_state = None
         if self.lockstep and not self.device:
             self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes,
-                                     CONTROL_QOS, raw=True)
+                                     input_qos(True), raw=True)
         else:
             if not self.device:
                 self.first_state = self.create_subscription(

@@ -33,7 +33,7 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, due_sample, finite, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns,
+    due_sample, finite, input_qos, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns,
     TeleopNode,
     TOPICS)
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WrenchCodec
@@ -77,7 +77,8 @@ class PlantSimulatorNode(TeleopNode):
         # raw: messages are packed and unpacked by pneu_teleop.nodes.wire, much faster than
         # rclpy's Python message objects; the bytes on the wire are the standard CDR
         self.command_sub = self.create_subscription(
-            FluidPressure, TOPICS['command'], self.on_command_bytes, CONTROL_QOS, raw=True)
+            FluidPressure, TOPICS['command'], self.on_command_bytes, input_qos(self.lockstep),
+            raw=True)
         if self.lockstep:
             self.create_timer(0.01, self.on_lockstep_watchdog, clock=self.steady)
         else:
