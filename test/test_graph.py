@@ -138,9 +138,12 @@ class LiveGraph:
     """The four nodes as separate processes, in real time, with an observer."""
 
     def __init__(self, tmp_path, domain):
+        # the controller under SCHED_FIFO, as deployed (README): a normal-priority process on
+        # this shared machine was once descheduled for a second, longer than any timeout
         scenario = with_overrides(
             load_scenario(ROOT / 'config' / 'teleop.yaml'),
-            ['controller.state_timeout=0.05', 'controller.reference_timeout=0.05'])
+            ['controller.state_timeout=0.05', 'controller.reference_timeout=0.05',
+             'controller.realtime_priority=50'])
         params = tmp_path / 'scenario.yaml'
         write_parameter_file(scenario, params, {'wait_for_subscribers': 2})
         self.work = tmp_path

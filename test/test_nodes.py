@@ -245,6 +245,21 @@ def test_stale_input_latches_a_fault_until_reset(context):
         node.destroy_node()
 
 
+def test_a_reference_older_than_the_state_by_the_timeout_is_stale_at_once(context):
+    """After a stall of the controller, queued states are not answered from an old window."""
+    node = ControllerNode(context=context, parameter_overrides=overrides(
+        reference_timeout=0.05, state_timeout=10.0))
+    try:
+        node.on_reference(reference(0))
+        node.on_state(state(30))  # 30 ms after the window: still fresh, aligned by stamp
+        assert not node.fault and node.last_answer[1] != 0.0
+        node.on_state(state(51))  # 51 ms: stale by stamp, before any watchdog tick
+        assert node.fault.startswith('reference 0.051 s older than the state')
+        assert node.last_answer == (51 * T_NS, 0.0, node.controller.estimate)
+    finally:
+        node.destroy_node()
+
+
 def test_hold_mode_keeps_the_last_valid_command(context):
     node = ControllerNode(context=context, parameter_overrides=overrides(safe_mode='hold'))
     try:

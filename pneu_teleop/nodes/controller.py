@@ -16,8 +16,10 @@ Safety (DESIGN, issue 3):
 - until a state and a reference have both arrived once, states are answered with the safe
   command (start-up, not a fault; counted as ``waiting_for_reference``);
 - a state older than ``state_timeout`` or a reference older than ``reference_timeout``
-  (wall clock, checked at 200 Hz; ``lockstep_timeout`` for both in lockstep, where sim time
-  may legitimately pause), or a computed command that is not finite, latches a fault:
+  (wall clock, checked at 200 Hz; in real time the reference also by stamp, against each
+  state's, so a stall of this process cannot answer queued states from an old reference;
+  ``lockstep_timeout`` for both in lockstep, where sim time may legitimately pause), or a
+  computed command that is not finite, latches a fault:
   from then on every command is the safe command (``safe_mode: vent`` = 0 Pa,
   ``hold`` = the last valid command, both clipped to the limits), published on each state
   and at 200 Hz while no state arrives;
@@ -200,6 +202,13 @@ class ControllerNode(TeleopNode):
             if newest is not None:
                 window = _aligned(newest[1], stamp - newest[0], self.period_ns)
                 self.counters['unpaired_references'] += 1
+                # judged on the stamps too: after a stall of this process the queued states
+                # are newer than any window by more than the timeout, and must not be
+                # answered from the old reference before the wall-clock watchdog runs
+                age = (stamp - newest[0]) * 1e-9
+                if not self.lockstep and age > self.values['reference_timeout']:
+                    self.counters['stale_events'] += 1
+                    self.latch_fault(f'reference {age:.3f} s older than the state')
         started = self.monotonic()
         self.pending_state = None
         if self.fault:
