@@ -159,6 +159,32 @@ def test_controller_answers_a_state_with_the_paired_window(context):
         node.destroy_node()
 
 
+def test_lockstep_controller_computes_each_sample_once(context):
+    """A state re-sent while it waits for its window (a loaded lockstep graph) is not re-run."""
+    node = ControllerNode(context=context, parameter_overrides=overrides(lockstep=True))
+    answers = []
+    node._publish = lambda stamp, command, estimate: answers.append((stamp, command))
+    try:
+        node.on_state(state(0))
+        node.on_state(state(0))     # the plant's re-send, before the window arrived
+        node.on_state(state(1))     # queued behind it
+        assert answers == []
+        node.on_reference(reference(0))
+        node.on_reference(reference(1))
+        assert [stamp for stamp, _ in answers] == [0, T_NS]
+        node.on_state(state(0))     # a late re-send of an answered sample
+        assert len(answers) == 2 and node.counters['duplicate_states'] == 2
+        fresh = ControllerNode(context=context, parameter_overrides=overrides(lockstep=True))
+        fresh._publish = lambda stamp, command, estimate: answers.append((stamp, command))
+        for k in (0, 1):
+            fresh.on_reference(reference(k))
+            fresh.on_state(state(k))
+        assert answers[2:] == answers[:2]  # the same commands: nothing computed twice
+        fresh.destroy_node()
+    finally:
+        node.destroy_node()
+
+
 @pytest.mark.parametrize('bad', [
     state(1, x1=math.nan), state(1, x2=math.inf), state(1, name='other'),
     JointState(name=['insertion'], position=[], velocity=[])])

@@ -139,6 +139,12 @@ class ControllerNode(TeleopNode):
             self._publish(stamp, self.last_answer[1], self.last_answer[2])
             return
         if self.lockstep:
+            newest = self.waiting_states[-1][0] if self.waiting_states else \
+                (self.last_answer[0] if self.last_answer is not None else None)
+            if newest is not None and stamp <= newest:
+                # a re-send of a state already taken: each sample is computed once
+                self.counters['duplicate_states'] += 1
+                return
             self.waiting_states.append((stamp, state[0], state[1]))
             self._answer_waiting()
             return
