@@ -24,7 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core.config import parameter_file_text
 from pneu_teleop.core.parameters import NODES
-from pneu_teleop.nodes.common import RECORD_QOS, TOPICS
+from pneu_teleop.nodes.common import record_qos, TOPICS
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.runs import (  # noqa: F401 GraphRun re-exported
     assemble, GraphRun, RunSamples, take_diagnostics)
@@ -68,12 +68,13 @@ class Observer:
     :param context: the rclpy context
     :param lean: subscribe only to the state and the command (a recorded run is scored from
         its bag; the observer then only gates the start and sees the end)
+    :param lockstep: the graph runs in lockstep (readers keep 20 s of samples)
     :param forces: also the measured and the reflected force (for plots): every topic the
         observer takes costs the graph a delivery to another process per sample, a third of
         the lockstep speed for all six
     """
 
-    def __init__(self, context, lean=False, forces=True):
+    def __init__(self, context, lean=False, forces=True, lockstep=False):
         self.node = rclpy.create_node('pneu_teleop_run_observer', context=context)
         self.samples = RunSamples()
         self.states = self.samples.states
@@ -89,22 +90,23 @@ class Observer:
         self.state_codec, self.pressure_codec = StateCodec(), PressureCodec()
         self.wrench_codec = WrenchCodec()
         self.codec = WindowCodec(1, 1)
+        self.qos = qos = record_qos(lockstep)
         self.recorded = [
             node.create_subscription(FluidPressure, TOPICS['command'], self._on_command,
-                                     RECORD_QOS, raw=True)]
+                                     qos, raw=True)]
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
         if lean:
             return
         self.recorded.append(node.create_subscription(
-            WrenchStamped, TOPICS['estimate'], self._on_estimate, RECORD_QOS, raw=True))
+            WrenchStamped, TOPICS['estimate'], self._on_estimate, qos, raw=True))
         self.recorded.append(node.create_subscription(
-            JointTrajectory, TOPICS['reference'], self._on_reference, RECORD_QOS, raw=True))
+            JointTrajectory, TOPICS['reference'], self._on_reference, qos, raw=True))
         if not forces:
             return
         self.recorded.append(node.create_subscription(
-            WrenchStamped, TOPICS['feedback'], self._on_feedback, RECORD_QOS, raw=True))
+            WrenchStamped, TOPICS['feedback'], self._on_feedback, qos, raw=True))
         self.recorded.append(node.create_subscription(
-            WrenchStamped, TOPICS['force'], self._on_force, RECORD_QOS, raw=True))
+            WrenchStamped, TOPICS['force'], self._on_force, qos, raw=True))
 
     SETTLE = 0.3
 
@@ -128,7 +130,7 @@ class Observer:
             self.ready_since = self.ready_since or now
             if now - self.ready_since >= self.SETTLE:
                 self.state_subscription = self.node.create_subscription(
-                    JointState, TOPICS['state'], self._on_state, RECORD_QOS, raw=True)
+                    JointState, TOPICS['state'], self._on_state, self.qos, raw=True)
         else:
             self.ready_since = None
         return False
@@ -280,7 +282,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop
     context = rclpy.Context()
     rclpy.init(context=context)
-    observer = Observer(context, lean=bool(record), forces=observe_forces)
+    observer = Observer(context, lean=bool(record), forces=observe_forces, lockstep=lockstep)
     executor = EventsExecutor(context=context)
     executor.add_node(observer.node)
     processes = {}

@@ -49,20 +49,44 @@ PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 # stamp they wait for in lockstep, where one sample is in flight at a time).
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE)
-# Readers that must see every sample (recorders, the run observer), and the control loop's
-# readers in lockstep, where every sample is processed in order whatever the source's pace
-# (a replayed bag does not wait for the answers as the lockstep plant does).
+# Readers that must see every sample (recorders, the run observer).
 RECORD_QOS = PUBLISH_QOS
+# Lockstep: every sample counts and there is no real-time latency to protect, so writers and
+# readers keep 20 s of samples (memory is taken only as it is used): a recorder or observer
+# starved on a loaded machine while the graph runs at several times real time, or a source
+# that does not wait for answers (a replayed bag), loses nothing.
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
+                          reliability=ReliabilityPolicy.RELIABLE)
+
+
+def publish_qos(lockstep):
+    """
+    Return the QoS of a control-topic writer.
+
+    :param lockstep: every sample counts
+    :returns: :data:`LOCKSTEP_QOS` in lockstep, else :data:`PUBLISH_QOS`
+    """
+    return LOCKSTEP_QOS if lockstep else PUBLISH_QOS
+
+
+def record_qos(lockstep):
+    """
+    Return the QoS of a reader that must see every sample (recorder, run observer).
+
+    :param lockstep: the graph runs in lockstep
+    :returns: :data:`LOCKSTEP_QOS` in lockstep, else :data:`RECORD_QOS`
+    """
+    return LOCKSTEP_QOS if lockstep else RECORD_QOS
 
 
 def input_qos(lockstep):
     """
     Return the QoS of a control-loop input.
 
-    :param lockstep: every sample counts (else the newest does)
-    :returns: :data:`RECORD_QOS` in lockstep, else :data:`CONTROL_QOS`
+    :param lockstep: every sample counts, in stamp order (else the newest does)
+    :returns: :data:`LOCKSTEP_QOS` in lockstep, else :data:`CONTROL_QOS`
     """
-    return RECORD_QOS if lockstep else CONTROL_QOS
+    return LOCKSTEP_QOS if lockstep else CONTROL_QOS
 
 
 JOINT = 'insertion'

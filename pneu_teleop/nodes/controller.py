@@ -38,7 +38,7 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import controller_config
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.nodes.common import (
-    finite, input_qos, JOINT, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, StampedBuffer,
+    finite, input_qos, JOINT, LoopStats, publish_qos, run_nodes, stamp_ns, StampedBuffer,
     TeleopNode, TOPICS)
 from pneu_teleop.nodes.wire import (
     PressureCodec, StateCodec, window_from_message, WindowCodec, WrenchCodec)
@@ -78,8 +78,9 @@ class ControllerNode(TeleopNode):
         self.state_codec = StateCodec()
         self.pressure_codec = PressureCodec()
         self.wrench_codec = WrenchCodec()
-        self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], PUBLISH_QOS)
-        self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], PUBLISH_QOS)
+        writers = publish_qos(self.lockstep)
+        self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], writers)
+        self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], writers)
         inputs = input_qos(self.lockstep)
         self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes, inputs,
                                  raw=True)

@@ -17,7 +17,7 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reflector_config
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.nodes.common import (
-    finite, input_qos, LoopStats, PUBLISH_QOS, run_nodes, stamp_ns, TeleopNode, TOPICS)
+    finite, input_qos, LoopStats, publish_qos, run_nodes, stamp_ns, TeleopNode, TOPICS)
 from pneu_teleop.nodes.wire import WrenchCodec
 
 WATCHDOG_PERIOD = 0.01
@@ -41,7 +41,7 @@ class ForceReflectorNode(TeleopNode):
         self.fading = False
         self.codec = WrenchCodec()
         self.feedback_pub = self.create_publisher(WrenchStamped, TOPICS['feedback'],
-                                                  PUBLISH_QOS)
+                                                  publish_qos(self.values['lockstep']))
         self.input = None
         self._subscribe(self.config.source)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)

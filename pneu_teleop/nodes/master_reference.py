@@ -29,8 +29,8 @@ from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
 from pneu_teleop.nodes.common import (
-    CONTROL_QOS, due_sample, finite, input_qos, JOINT, LoopStats, PUBLISH_QOS, run_nodes,
-    sample_index, TeleopNode, TOPICS)
+    CONTROL_QOS, due_sample, finite, input_qos, JOINT, LoopStats, PUBLISH_QOS, publish_qos,
+    run_nodes, sample_index, TeleopNode, TOPICS)
 from pneu_teleop.nodes.wire import StateCodec, WindowCodec, WrenchCodec
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -62,11 +62,11 @@ class MasterReferenceNode(TeleopNode):
                 positions=[0.0], velocities=[0.0], accelerations=[0.0])])
         self.codec = WindowCodec(points, self.period_ns)
         self.reference_pub = self.create_publisher(JointTrajectory, TOPICS['reference'],
-                                                   PUBLISH_QOS)
+                                                   publish_qos(self.lockstep))
         self.state_codec = StateCodec()
         self.wrench_codec = WrenchCodec()
         self.create_subscription(WrenchStamped, TOPICS['feedback'], self.on_feedback_bytes,
-                                 CONTROL_QOS, raw=True)
+                                 input_qos(self.lockstep), raw=True)
         if self.device:
             self.mapping = DeviceMapping(self.values)
             self.device_position = None

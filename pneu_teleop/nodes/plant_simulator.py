@@ -33,7 +33,7 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.nodes.common import (
-    due_sample, finite, input_qos, LoopStats, PUBLISH_QOS, run_nodes, sample_index, stamp_ns,
+    due_sample, finite, input_qos, LoopStats, publish_qos, run_nodes, sample_index, stamp_ns,
     TeleopNode,
     TOPICS)
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WrenchCodec
@@ -70,8 +70,9 @@ class PlantSimulatorNode(TeleopNode):
         self.state_codec = StateCodec()
         self.wrench_codec = WrenchCodec()
         self.pressure_codec = PressureCodec()
-        self.state_pub = self.create_publisher(JointState, TOPICS['state'], PUBLISH_QOS)
-        self.force_pub = self.create_publisher(WrenchStamped, TOPICS['force'], PUBLISH_QOS)
+        writers = publish_qos(self.lockstep)
+        self.state_pub = self.create_publisher(JointState, TOPICS['state'], writers)
+        self.force_pub = self.create_publisher(WrenchStamped, TOPICS['force'], writers)
         self.clock_pub = self.create_publisher(ClockMessage, '/clock', 10) \
             if self.lockstep else None
         # raw: messages are packed and unpacked by pneu_teleop.nodes.wire, much faster than

@@ -39,7 +39,7 @@ from pneu_teleop.bag.writer import BagWriter
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import recorder_config
 from pneu_teleop.core.errors import ConfigError
-from pneu_teleop.nodes.common import RECORD_QOS, run_nodes, TeleopNode
+from pneu_teleop.nodes.common import record_qos, run_nodes, TeleopNode
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.type_support import check_is_valid_msg_type
@@ -96,14 +96,14 @@ def message_class(type_name):
 class _Intake:
     """A raw subscription the recorder drains itself (not seen by the executor)."""
 
-    def __init__(self, node, topic, type_name):
+    def __init__(self, node, topic, type_name, qos):
         self.topic = topic
         self.type_name = type_name
         self.message_type = message_class(type_name)
         check_is_valid_msg_type(self.message_type)
         with node.handle:
             self.handle = _rclpy.Subscription(node.handle, self.message_type, topic,
-                                              RECORD_QOS.get_c_qos_profile())
+                                              qos.get_c_qos_profile())
         self.stamped = F.stamp_first(type_name)
         self.channel_registered = False
 
@@ -141,6 +141,7 @@ class RecorderNode(TeleopNode):
         self.counters.update(received=0, written=0, dropped=0, flushes=0)
         self.received = dict.fromkeys(config.topics, 0)
         self.intakes = {}
+        self.intake_qos = record_qos(self.values['lockstep'])
         self.fault = ''
         self.closed = False
         self.ready_since = None
@@ -206,7 +207,7 @@ class RecorderNode(TeleopNode):
                 continue
             type_name = self._type_of(topic)
             if type_name is not None:
-                self.intakes[topic] = _Intake(self, topic, type_name)
+                self.intakes[topic] = _Intake(self, topic, type_name, self.intake_qos)
         if start and start not in self.intakes:
             others = [self.intakes.get(t) for t in config.topics if t != start]
             matched = all(i is not None and i.publisher_count() > 0 for i in others)
@@ -224,7 +225,7 @@ class RecorderNode(TeleopNode):
                         self.get_logger().warning(
                             f'start_timeout: recording {start} although {missing} have no '
                             f'publisher yet')
-                    self.intakes[start] = _Intake(self, start, type_name)
+                    self.intakes[start] = _Intake(self, start, type_name, self.intake_qos)
 
     # the loop ---------------------------------------------------------------------------
     def on_drain(self):

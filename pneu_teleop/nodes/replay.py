@@ -19,7 +19,7 @@ from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import replay_config
 from pneu_teleop.core.errors import ConfigError
-from pneu_teleop.nodes.common import PUBLISH_QOS, run_nodes, TeleopNode
+from pneu_teleop.nodes.common import LOCKSTEP_QOS, run_nodes, TeleopNode
 from pneu_teleop.nodes.recorder import message_class
 from rosgraph_msgs.msg import Clock
 
@@ -52,7 +52,7 @@ class ReplayNode(TeleopNode):
         self.topics = topics
         self.publishers_by_topic = {
             topic: self.create_publisher(message_class(self.bag.topics[topic]), topic,
-                                         PUBLISH_QOS)
+                                         LOCKSTEP_QOS)
             for topic in topics}
         self.clock_pub = self.create_publisher(Clock, '/clock', 10) if config.clock else None
         self.counters.update(published=0, loops=0)
