@@ -271,17 +271,25 @@ def test_stale_input_latches_a_fault_until_reset(context):
         node.destroy_node()
 
 
-def test_a_reference_older_than_the_state_by_the_timeout_is_stale_at_once(context):
-    """After a stall of the controller, queued states are not answered from an old window."""
+def test_a_window_older_than_the_state_by_the_timeout_is_never_used(context):
+    """After a stall, queued states are not answered from a dead master's last window."""
     node = ControllerNode(context=context, parameter_overrides=overrides(
         reference_timeout=0.05, state_timeout=10.0))
     try:
         node.on_reference(reference(0))
         node.on_state(state(30))  # 30 ms after the window: still fresh, aligned by stamp
-        assert not node.fault and node.last_answer[1] != 0.0
-        node.on_state(state(51))  # 51 ms: stale by stamp, before any watchdog tick
-        assert node.fault.startswith('reference 0.051 s older than the state')
-        assert node.last_answer == (51 * T_NS, 0.0, node.controller.estimate)
+        assert not node.fault and node.last_answer[0] == 30 * T_NS
+        assert node.last_answer[1] != 0.0
+        node.on_state(state(51))  # 51 ms: too old by stamp; the state waits
+        assert node.last_answer[0] == 30 * T_NS and node.counters['stale_reference_waits'] == 1
+        node.on_reference(reference(52))  # a fresh window (a stall of the whole machine)
+        assert node.last_answer[0] == 51 * T_NS and node.last_answer[1] != 0.0
+        assert not node.fault
+        node.on_state(state(103))  # the master is gone: it waits, then the watchdog latches
+        node.last_reference_time -= 1.0
+        node.on_watchdog()
+        assert node.fault.startswith('reference stale')
+        assert node.last_answer == (103 * T_NS, 0.0, node.controller.estimate)
     finally:
         node.destroy_node()
 

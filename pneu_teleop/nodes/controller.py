@@ -16,8 +16,10 @@ Safety (DESIGN, issue 3):
 - until a state and a reference have both arrived once, states are answered with the safe
   command (start-up, not a fault; counted as ``waiting_for_reference``);
 - a state older than ``state_timeout`` or a reference older than ``reference_timeout``
-  (wall clock, checked at 200 Hz; in real time the reference also by stamp, against each
-  state's, so a stall of this process cannot answer queued states from an old reference;
+  (wall clock, checked at 200 Hz; in real time a window older than the state by more than
+  ``reference_timeout`` is never used: the state waits for a fresher one, counted as
+  ``stale_reference_waits``, so a stall of this process cannot answer queued states from a
+  dead master's last window;
   ``lockstep_timeout`` for both in lockstep, where sim time may legitimately pause), or a
   computed command that is not finite, latches a fault:
   from then on every command is the safe command (``safe_mode: vent`` = 0 Pa,
@@ -65,7 +67,7 @@ class ControllerNode(TeleopNode):
         self.controller = Controller(self.config)
         self.loop = LoopStats(self.period, self.values['stats_window'])
         self.counters.update(unpaired_references=0, faults=0, duplicate_states=0,
-                             waiting_for_reference=0)
+                             waiting_for_reference=0, stale_reference_waits=0)
         # lockstep: windows may run ahead of states (a replayed bag), keep a second's worth
         self.references = StampedBuffer(1024 if self.lockstep else 64)
         self.pending_state = None
@@ -207,15 +209,17 @@ class ControllerNode(TeleopNode):
                 self._publish(*self.last_answer)
                 return
             if newest is not None:
+                # judged on the stamps too: a window older than the state by more than the
+                # timeout is never used. The state waits for a fresh window (after a stall
+                # of the whole machine it comes at once); if none comes, the wall-clock
+                # watchdog latches the fault and the state gets the safe command.
+                age = (stamp - newest[0]) * 1e-9
+                if not self.lockstep and not self.fault and \
+                        age > self.values['reference_timeout']:
+                    self.counters['stale_reference_waits'] += 1
+                    return
                 window = _aligned(newest[1], stamp - newest[0], self.period_ns)
                 self.counters['unpaired_references'] += 1
-                # judged on the stamps too: after a stall of this process the queued states
-                # are newer than any window by more than the timeout, and must not be
-                # answered from the old reference before the wall-clock watchdog runs
-                age = (stamp - newest[0]) * 1e-9
-                if not self.lockstep and age > self.values['reference_timeout']:
-                    self.counters['stale_events'] += 1
-                    self.latch_fault(f'reference {age:.3f} s older than the state')
         started = self.monotonic()
         self.pending_state = None
         if self.fault:
