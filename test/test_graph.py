@@ -234,26 +234,30 @@ def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victi
         assert graph.observer.command_log[-1][1] != 0.0  # insertion under way
         killed, killed_ns = graph.kill(victim)
         log = graph.observer.command_log
+        # the reaction is measured by the controller's clock or the stamps, never by the
+        # observer's arrival times: the observer (this process) may be starved under load
         if victim == 'plant_simulator':
-            graph.wait(lambda: first_safe_command_after(log, killed), 2.0, 'the safe command')
+            graph.wait(lambda: first_safe_command_after(log, killed), 10.0, 'the safe command')
+            graph.wait(lambda: controller_fault(graph) != 'none', 3.0, 'the fault')
+            # no more states: the watchdog latched when the last state was this old
+            fault = controller_fault(graph)
+            assert fault.startswith('state stale for '), fault
+            reaction = float(fault.split()[3])
         else:
-            graph.wait(lambda: first_safe_stamp_after(log, killed_ns), 2.0, 'the safe command')
-        if victim == 'plant_simulator':
-            # no more states: the safe command is the watchdog's, measured on arrival (the
-            # observer was caught up at the kill, and the traffic has all but stopped)
-            reaction = first_safe_command_after(graph.observer.command_log, killed) - killed
-        else:
+            graph.wait(lambda: first_safe_stamp_after(log, killed_ns), 10.0, 'the safe command')
             # the plant still runs: the first state answered with the safe command tells when
-            # the controller reacted, whatever the observer's own delay
+            # the controller reacted
             reaction = (first_safe_stamp_after(graph.observer.command_log, killed_ns)
                         - killed_ns) * 1e-9
         # timeout 50 ms + watchdog period 5 ms + delivery
         assert reaction < 0.05 + 0.005 + 0.05, reaction
         graph.wait(lambda: controller_fault(graph) != 'none', 3.0, 'the fault on /diagnostics')
         graph.settle(0.4)  # spinning: commands keep arriving and are logged
-        values = [value for arrived, value, _ in graph.observer.command_log
-                  if arrived > killed + 0.15]
-        assert values and all(value == 0.0 for value in values)  # stays safe: latched
+        log = graph.observer.command_log
+        first = next(index for index, (arrived, value, stamp) in enumerate(log)
+                     if value == 0.0 and arrived >= killed and stamp >= killed_ns - 10 ** 8)
+        values = [value for _, value, _ in log[first:]]  # in the order they were published
+        assert len(values) > 10 and all(value == 0.0 for value in values)  # latched: safe
         refused = graph.reset()
         assert not refused.success and 'not fresh' in refused.message
     finally:

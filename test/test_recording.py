@@ -30,9 +30,11 @@ from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.bag.recover import recover
 from pneu_teleop.core.config import load_scenario
 from pneu_teleop.core.simulation import simulate
-from pneu_teleop.graph_run import run_graph, start_process, stop_processes
+from pneu_teleop.graph_run import Observer, run_graph, start_process, stop_processes, wait_for
 from pneu_teleop.nodes.common import TOPICS
 import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
 import yaml
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
@@ -175,12 +177,23 @@ def test_replaying_a_bag_into_a_controller_re_runs_it(lockstep_bag, tmp_path):
         [sys.executable, '-m', 'pneu_teleop', 'replay', str(bag), '--rate', '1.0',
          '--topics', TOPICS['reference'], TOPICS['state'], '--wait-for-subscribers', '1',
          '--no-clock'], tmp_path / 'replay.log', dict(os.environ))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    watcher = Observer(context, lean=True, lockstep=True)  # sees the controller's answers
+    executor = EventsExecutor(context=context)
+    executor.add_node(watcher.node)
     try:
-        assert replay.wait(timeout=120) == 0
-        time.sleep(0.5)
+        wait_for(executor, {'controller': controller}, tmp_path,
+                 lambda: replay.poll() is not None and len(watcher.commands) >= len(recorded),
+                 120.0, 'every sample answered')
+        time.sleep(0.5)  # the recorder's last drain and flush
     finally:
         codes = stop_processes({'controller': controller, 'recorder': recorder,
                                 'replay': replay})
+        executor.shutdown()
+        watcher.node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert codes['replay'] == 0
     assert codes['recorder'] == 0, (tmp_path / 'recorder.log').read_text()
     commands = {}
     from pneu_teleop.nodes.wire import PressureCodec
