@@ -288,6 +288,8 @@ def test_a_window_older_than_the_state_by_the_timeout_is_never_used(context):
         node.on_state(state(103))  # the master is gone: it waits, then the watchdog latches
         node.last_reference_time -= 1.0
         node.on_watchdog()
+        assert not node.fault  # stale on one check: it may be this process that stalled
+        node.on_watchdog()
         assert node.fault.startswith('reference stale')
         assert node.last_answer == (103 * T_NS, 0.0, node.controller.estimate)
     finally:

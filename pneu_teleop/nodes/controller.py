@@ -16,7 +16,8 @@ Safety (DESIGN, issue 3):
 - until a state and a reference have both arrived once, states are answered with the safe
   command (start-up, not a fault; counted as ``waiting_for_reference``);
 - a state older than ``state_timeout`` or a reference older than ``reference_timeout``
-  (wall clock, checked at 200 Hz; in real time a window older than the state by more than
+  (wall clock, checked at 200 Hz and confirmed on the next check, so a stall of this process
+  is not taken for a dead input; in real time a window older than the state by more than
   ``reference_timeout`` is never used: the state waits for a fresher one, counted as
   ``stale_reference_waits``, so a stall of this process cannot answer queued states from a
   dead master's last window;
@@ -77,6 +78,7 @@ class ControllerNode(TeleopNode):
         self.last_reference_time = None
         self.last_valid_command = 0.0
         self.fault = ''
+        self.stale_seen = False  # the previous watchdog check found an input stale
         self.state_codec = StateCodec()
         self.pressure_codec = PressureCodec()
         self.wrench_codec = WrenchCodec()
@@ -287,8 +289,18 @@ class ControllerNode(TeleopNode):
         return ''
 
     def on_watchdog(self):
-        """Check input freshness; in a fault, keep the safe command flowing."""
+        """
+        Check input freshness; in a fault, keep the safe command flowing.
+
+        Staleness must be seen on two checks in a row (one watchdog period apart): after a
+        stall of this process the executor may run this timer before the inputs that queued
+        up meanwhile, and a live input must not be taken for a dead one.
+        """
         reason = self._stale()
+        if reason and not self.fault and not self.stale_seen:
+            self.stale_seen = True
+            return
+        self.stale_seen = bool(reason)
         if reason and not self.fault:
             self.counters['stale_events'] += 1
             self.latch_fault(reason)
