@@ -98,15 +98,16 @@ class Observer:
         if lean:
             return
         self.recorded.append(node.create_subscription(
-            WrenchStamped, TOPICS['estimate'], self._on_estimate, qos, raw=True))
+            WrenchStamped, TOPICS['estimate'], self._wrench_into(self.estimates), qos, raw=True))
         self.recorded.append(node.create_subscription(
             JointTrajectory, TOPICS['reference'], self._on_reference, qos, raw=True))
         if not forces:
             return
         self.recorded.append(node.create_subscription(
-            WrenchStamped, TOPICS['feedback'], self._on_feedback, qos, raw=True))
+            WrenchStamped, TOPICS['feedback'], self._wrench_into(self.samples.feedback), qos,
+            raw=True))
         self.recorded.append(node.create_subscription(
-            WrenchStamped, TOPICS['force'], self._on_force, qos, raw=True))
+            WrenchStamped, TOPICS['force'], self._wrench_into(self.forces), qos, raw=True))
 
     SETTLE = 0.3
 
@@ -140,10 +141,13 @@ class Observer:
         if decoded is not None:
             self.states[decoded[0]] = decoded[1:]
 
-    def _on_force(self, data):
-        decoded = self.wrench_codec.decode(data)
-        if decoded is not None:
-            self.forces[decoded[0]] = decoded[1]
+    def _wrench_into(self, target):
+        # a closure of one argument: rclpy reads a callback's arity (no default arguments)
+        def take(data):
+            decoded = self.wrench_codec.decode(data)
+            if decoded is not None:
+                target[decoded[0]] = decoded[1]
+        return take
 
     def _on_command(self, data):
         decoded = self.pressure_codec.decode(data)
@@ -151,20 +155,10 @@ class Observer:
             self.commands[decoded[0]] = decoded[1]
             self.command_log.append((time.monotonic(), decoded[1], decoded[0]))
 
-    def _on_estimate(self, data):
-        decoded = self.wrench_codec.decode(data)
-        if decoded is not None:
-            self.estimates[decoded[0]] = decoded[1]
-
     def _on_reference(self, data):
         decoded = self.codec.decode(data)
         if decoded is not None:
             self.references.append((decoded[0], list(decoded[1])))
-
-    def _on_feedback(self, data):
-        decoded = self.wrench_codec.decode(data)
-        if decoded is not None:
-            self.samples.feedback[decoded[0]] = decoded[1]
 
     def _on_diagnostics(self, message):
         take_diagnostics(message, self.diagnostics)

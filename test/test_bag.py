@@ -366,3 +366,17 @@ def test_recorder_and_replay_parameters_through_the_services(context, tmp_path):
     with pytest.raises(ConfigError, match='replay.bag'):
         ReplayNode(context=context, parameter_overrides=[
             Parameter('bag', value=str(tmp_path / 'none'))])
+
+
+@pytest.mark.ros
+def test_bag_type_hashes_equal_what_rclpy_reports(context):
+    """The RIHS01 hash in channel metadata and metadata.yaml is the one rclpy announces."""
+    from pneu_teleop.nodes.recorder import message_class
+    node = __import__('rclpy').create_node('hash_probe', context=context)
+    try:
+        for topic, type_name in F.KNOWN_TYPES.items():
+            node.create_publisher(message_class(type_name), f'/hash_probe{topic}', 10)
+            (info,) = node.get_publishers_info_by_topic(f'/hash_probe{topic}')
+            assert str(info.topic_type_hash) == F.type_hash(type_name), type_name
+    finally:
+        node.destroy_node()
