@@ -25,9 +25,9 @@ import math
 import pathlib
 
 from pneu_teleop.core import parameters as P
+from pneu_teleop.core import ros_yaml
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.stability import stability_advisories, stability_violations
-import yaml
 
 
 @dataclass(frozen=True)
@@ -186,9 +186,9 @@ def parse_parameter_text(text, path):
     :raises ConfigError: bad YAML or a structure that is not a parameter file
     """
     try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise ConfigError(f'{path}: not valid YAML: {_one_line(error)}') from error
+        document = ros_yaml.load(text)
+    except ConfigError as error:
+        raise ConfigError(f'{path}: {error}') from None
     if not isinstance(document, dict):
         raise ConfigError(f'{path}: a parameter file is a mapping of node names to '
                           f'"ros__parameters" sections')
@@ -243,10 +243,9 @@ def parse_override(text):
         raise ConfigError(f'--set {text!r}: expected node.param=value '
                           f'(e.g. controller.c1=15.0)')
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ''
-    except yaml.YAMLError as error:
-        raise ConfigError(f'--set {text!r}: value is not valid YAML: {_one_line(error)}') \
-            from error
+        value = ros_yaml.load(raw) if raw.strip() else ''
+    except ConfigError as error:
+        raise ConfigError(f'--set {text!r}: {error}') from None
     return node, name, value
 
 
@@ -611,7 +610,7 @@ def parameter_file_text(scenario, extra=None, node_extra=None):
         if section not in document and params:
             document[section] = {'ros__parameters': _nested(params)}
     document.setdefault(P.SHARED, {'ros__parameters': _nested(extra)})
-    return yaml.safe_dump(document, sort_keys=False)
+    return ros_yaml.dump(document)
 
 
 def _nested(flat):
