@@ -118,13 +118,6 @@ def test_a_bag_is_never_overwritten(tmp_path):
         BagWriter(tmp_path / 'bag')
 
 
-def test_header_stamp_and_stamped_types():
-    assert F.header_stamp(StateCodec().encode(3_000_000_123, 0.0, 0.0, 0.0)) == 3_000_000_123
-    assert F.stamp_first('sensor_msgs/msg/JointState')
-    assert F.stamp_first('rosgraph_msgs/msg/Clock')  # a bare Time first
-    assert not F.stamp_first('std_msgs/msg/String')
-
-
 def test_every_truncation_recovers_an_exact_prefix(tmp_path):
     """Cut the file of a killed writer anywhere: recover keeps exactly the flushed prefix."""
     flushed = []  # (file size after a flush, messages written by then)
@@ -241,22 +234,29 @@ def test_recorder_keeps_every_published_byte_with_sequence_numbers(context, tmp_
     _spin(executor, 5.0, until=lambda: all(p.get_subscription_count() for p in
                                            publishers.values()))
     published = {topic: [] for topic in TOPICS}
+    sent_between = []
     for k in range(500):
+        before = time.time_ns()
         for topic, (_, encode) in TOPICS.items():
             data = encode(k)
             publishers[topic].publish(data)
             published[topic].append(data)
+        sent_between.append((before, time.time_ns()))
         _spin(executor, 0.0005)
     _spin(executor, 2.0, until=lambda: recorder.counters['received'] == 500 * len(TOPICS))
     recorder.on_shutdown()
     bag = open_bag(tmp_path / 'bag')
     recorded = {topic: [] for topic in TOPICS}
     for record in bag.scan():
-        recorded[record.topic].append((record.data, record.sequence, record.publish_time))
+        recorded[record.topic].append((record.data, record.sequence, record.publish_time,
+                                       record.log_time))
     for topic in TOPICS:
         assert [r[0] for r in recorded[topic]] == published[topic], topic
         assert [r[1] for r in recorded[topic]] == list(range(1, 501)), topic  # no gap
-        assert [r[2] for r in recorded[topic]] == [k * T_NS for k in range(500)], topic
+        # publish_time is the source timestamp (rosbag2), taken inside publish()
+        for k, (_, _, sent, received) in enumerate(recorded[topic]):
+            assert sent_between[k][0] <= sent <= sent_between[k][1], (topic, k)
+            assert sent <= received, (topic, k)
     counts = dict.fromkeys(TOPICS, 500)
     assert bag.metadata_counts() == bag.statistics_counts() == counts
     assert {t: recorder.received[t] for t in TOPICS} == counts
@@ -287,12 +287,17 @@ def test_a_failing_disk_stops_the_recording_not_the_node(context, tmp_path):
     recorder = _recorder(context, tmp_path)
     writer = recorder.writer
     writer._writer._Writer__stream = _FullDisk(writer._stream)
-    recorder._write_batch([(1, recorder_intake(recorder), b'\0\1\0\0' + bytes(40), 1)])
+    intake = recorder_intake(recorder)
+    recorder.record([(1, intake, b'\0\1\0\0' + bytes(40), 1, 1)])
+    assert recorder.counters['written'] == 1  # buffered in the open chunk
     recorder.on_flush()
     assert recorder.fault.startswith('write failed: No space left')
     level, message = recorder.diagnostic_level()
     assert level == DiagnosticStatus.ERROR and 'not recording' in message
-    recorder.on_drain()  # still running: later messages are counted as dropped
+    # still running: later messages are received and counted as dropped
+    recorder.record([(k, intake, b'\0\1\0\0' + bytes(40), k, k) for k in (2, 3, 4)])
+    assert recorder.counters['received'] == 4 and recorder.counters['dropped'] == 3
+    assert recorder.received[intake.topic] == 4
     recorder.on_shutdown()
     recorder.destroy_node()
 
@@ -302,7 +307,6 @@ def recorder_intake(recorder):
     class Intake:
         topic = '/slave/joint_states'
         type_name = 'sensor_msgs/msg/JointState'
-        stamped = True
         channel_registered = False
     return Intake()
 

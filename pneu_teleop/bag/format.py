@@ -195,34 +195,3 @@ def write_metadata_file(bag_dir, document):
     partial = path.with_name(METADATA_FILE + '.partial')
     partial.write_text(metadata_text(document), encoding='utf-8')
     partial.replace(path)
-
-
-@functools.lru_cache(maxsize=None)
-def stamp_first(type_name):
-    """
-    Tell whether a type's CDR starts with a time (a ``std_msgs/Header`` or a bare ``Time``).
-
-    Then its first 8 payload bytes are the stamp the recorder stores as ``publish_time``.
-
-    :param type_name: e.g. ``sensor_msgs/msg/JointState``
-    :returns: True or False (False for a type the type store does not know)
-    """
-    try:
-        first = _typestore().fielddefs[type_name][1][0][1]
-    except (KeyError, IndexError):
-        return False
-    return first[1] in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time')
-
-
-def header_stamp(data):
-    """
-    Read the leading stamp of a CDR message whose type is :func:`stamp_first`.
-
-    :param data: the CDR bytes (4 bytes of encapsulation, then sec int32, nanosec uint32)
-    :returns: nanoseconds, or ``None`` when the bytes are too short or big-endian
-    """
-    if len(data) < 12 or data[1] != 1:
-        return None
-    sec = int.from_bytes(data[4:8], 'little', signed=True)
-    nanosec = int.from_bytes(data[8:12], 'little')
-    return sec * 1_000_000_000 + nanosec

@@ -88,7 +88,7 @@ class BagWriter:
         :param topic: a registered topic name
         :param data: the CDR bytes, as published
         :param log_time: receive time (ns since the epoch; sim time offline)
-        :param publish_time: the header stamp (ns)
+        :param publish_time: the publisher's source timestamp (ns; sim time offline)
         :param sequence: the publisher's sequence number (0 if unknown), < 2**32
         """
         self._writer.add_message(self.channels[topic], log_time=log_time, data=data,

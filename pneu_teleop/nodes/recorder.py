@@ -4,8 +4,9 @@ The ``recorder`` node: every message of the graph's topics into a rosbag2 bag (D
 - Raw intake: each topic is subscribed without deserialisation (RELIABLE, KEEP_LAST 1000,
   as the writers, so a recorder that falls behind by up to 1 s loses nothing). Every
   ``drain_period`` (5 ms) a timer takes what the middleware holds, in receive order, and
-  writes it: ``log_time`` = the middleware's receive time, ``publish_time`` = the header
-  stamp, ``sequence`` = the publisher's sequence number (the gap check of ``analyze``).
+  writes it: ``log_time`` = the middleware's receive time, ``publish_time`` = the
+  publisher's source timestamp (as rosbag2 writes them), ``sequence`` = the publisher's
+  sequence number (the gap check of ``analyze``).
   Draining in batches costs about 60 % of the CPU of one callback per message, and it is
   the way to get the receive time and sequence number here: this rclpy's EventsExecutor
   fails ("SystemError: null argument") on callbacks that ask for ``MessageInfo``. The
@@ -104,7 +105,6 @@ class _Intake:
         with node.handle:
             self.handle = _rclpy.Subscription(node.handle, self.message_type, topic,
                                               qos.get_c_qos_profile())
-        self.stamped = F.stamp_first(type_name)
         self.channel_registered = False
 
     def take_all(self, batch):
@@ -114,8 +114,9 @@ class _Intake:
             taken = take(message_type, True)
             if taken is None:
                 return
-            batch.append((taken[1]['received_timestamp'], self, taken[0],
-                          taken[1]['publication_sequence_number'] or 0))
+            info = taken[1]
+            batch.append((info['received_timestamp'], self, taken[0],
+                          info['source_timestamp'], info['publication_sequence_number'] or 0))
 
     def publisher_count(self):
         return self.handle.get_publisher_count()
@@ -146,6 +147,7 @@ class RecorderNode(TeleopNode):
         self.closed = False
         self.ready_since = None
         self.started_at = self.monotonic()
+        self.first_message_after = None
         self.output = os.path.abspath(config.output or default_output())
         self.writer = None
         try:
@@ -233,9 +235,18 @@ class RecorderNode(TeleopNode):
         batch = []
         for intake in list(self.intakes.values()):
             intake.take_all(batch)
-        if not batch:
-            return
+        if batch:
+            self.record(batch)
+
+    def record(self, batch):
+        """
+        Count and write a batch of taken messages; once the recording stopped, drop them.
+
+        :param batch: (receive time, intake, data, source time, sequence) tuples
+        """
         batch.sort(key=lambda item: item[0])
+        if not self.counters['received']:
+            self._first_message(batch[0])
         self.counters['received'] += len(batch)
         received = self.received
         for item in batch:
@@ -245,17 +256,21 @@ class RecorderNode(TeleopNode):
             return
         self._guard(self._write_batch, batch)
 
+    def _first_message(self, item):
+        # start-up is measurable: after a peer was SIGKILLed, DDS discovery may take seconds
+        self.first_message_after = self.monotonic() - self.started_at
+        self.get_logger().info(f'first message after {self.first_message_after:.2f} s '
+                               f'(on {item[1].topic})')
+
     def _write_batch(self, batch):
         writer = self.writer
         written = 0
         try:
-            for log_time, intake, data, sequence in batch:
+            for log_time, intake, data, source_time, sequence in batch:
                 if not intake.channel_registered:
                     writer.add_topic(intake.topic, intake.type_name, self._offered_qos(intake))
                     intake.channel_registered = True
-                stamp = F.header_stamp(data) if intake.stamped else None
-                writer.write(intake.topic, data, log_time,
-                             stamp if stamp is not None else log_time, sequence)
+                writer.write(intake.topic, data, log_time, source_time, sequence)
                 written += 1
         finally:
             self.counters['written'] += written
@@ -305,6 +320,8 @@ class RecorderNode(TeleopNode):
         values = dict(self.counters)
         values['bag'] = self.output
         values['subscribed'] = len(self.intakes)
+        if self.first_message_after is not None:
+            values['first_message_after_s'] = self.first_message_after
         for topic, count in self.received.items():
             values[f'received {topic}'] = count
         if self.fault:
