@@ -9,8 +9,9 @@ Benchmark recording: the real-time 1 kHz graph recorded, a bare writer, and kill
 2. The writer alone: microseconds per message for :class:`~pneu_teleop.bag.writer.BagWriter`
    writing the graph's mix of messages with a flush every 50 ms worth of samples.
 3. Kill losses: a 1 kHz source (``test/_publisher.py``), the recorder SIGKILLed ``--kills``
-   times (default 5) at random moments; for each, the time between the last recovered
-   message and the kill.
+   times (default 5) at random moments after its first message; for each, the recorder's
+   start-up (spawn to first message) and the time between the last recovered message and
+   the kill. A recorder that recorded nothing is reported as such.
 
 Usage: python benchmark/bench_record.py [--seconds 30] [--kills 5]
 """
@@ -35,6 +36,7 @@ from pneu_teleop.core.config import load_scenario  # noqa: E402
 from pneu_teleop.graph_run import run_graph, start_process, stop_processes  # noqa: E402
 from pneu_teleop.nodes.common import TOPICS  # noqa: E402
 from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec  # noqa
+from _waiting import log_says, wait_until  # noqa: E402, I100
 
 SINE = ['master_reference.trajectory=sine', 'master_reference.amplitude=0.01',
         'master_reference.frequency=0.5']
@@ -84,27 +86,43 @@ def writer_cost(samples, work):
 
 
 def kill_losses(kills, work):
-    """SIGKILL the recorder at random moments; return the lost tail of each (ms)."""
+    """
+    SIGKILL the recorder at random moments; return each kill's start-up and lost tail.
+
+    The random moment counts from the recorder's first message: after a SIGKILLed peer,
+    DDS discovery takes seconds, and a kill before the first message would measure that.
+
+    :returns: [(seconds from spawn to the first message, or None; lost tail in ms, or None)]
+    """
     source = start_process([sys.executable, str(ROOT / 'test' / '_publisher.py')],
                            work / 'publisher.log', dict(os.environ))
     rng = random.Random(7)
-    losses = []
+    results = []
     try:
         for index in range(kills):
             bag = work / f'kill{index}'
+            log = work / f'recorder{index}.log'
             command = [sys.executable, '-m', 'pneu_teleop.nodes.recorder', '--ros-args',
                        '-p', f'output:={bag}', '-p', "start_topic:=''", '-p',
                        "topics:=['/slave/pressure_command','/slave/force']"]
-            recorder = start_process(command, work / f'recorder{index}.log', dict(os.environ))
-            time.sleep(3.0 + rng.uniform(0.5, 3.0))
+            spawned = time.monotonic()
+            recorder = start_process(command, log, dict(os.environ))
+            try:
+                wait_until(log_says(log, 'first message after'), 30.0, 'the first message')
+                started = time.monotonic() - spawned
+                time.sleep(rng.uniform(0.5, 3.0))  # the moment of the kill
+            except TimeoutError:
+                started = None
             killed_at = time.time_ns()
             os.killpg(recorder.pid, signal.SIGKILL)
             recorder.wait()
             report = recover(bag)
-            losses.append((killed_at - report.last_log_time) * 1e-6)
+            lost = None if report.last_log_time is None else \
+                (killed_at - report.last_log_time) * 1e-6
+            results.append((started, lost))
     finally:
         stop_processes({'publisher': source})
-    return losses
+    return results
 
 
 def main():
@@ -128,10 +146,15 @@ def main():
         f'{name} {value:.0f} %' for name, value in sorted(figures['cpu_percent'].items())))
     cost = writer_cost(20_000, work)
     print(f'bag writer alone: {cost:.2f} us per message (graph mix, flush every 50 samples)')
-    losses = kill_losses(args.kills, work)
-    print(f'recorder SIGKILLed {len(losses)} times: lost tail ' +
-          ', '.join(f'{loss:.0f}' for loss in losses) +
-          f' ms (max {max(losses):.0f} ms; bound 100 ms)')
+    results = kill_losses(args.kills, work)
+    print(f'recorder SIGKILLed {len(results)} times:')
+    for started, lost in results:
+        print('  first message ' + ('never, in 30 s' if started is None else
+                                    f'{started:.2f} s after spawn') +
+              ', lost tail ' + ('-: nothing recorded' if lost is None else f'{lost:.0f} ms'))
+    losses = [lost for _, lost in results if lost is not None]
+    if losses:
+        print(f'  max lost tail {max(losses):.0f} ms (bound 100 ms)')
 
 
 if __name__ == '__main__':

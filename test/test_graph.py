@@ -93,8 +93,6 @@ def test_real_time_ramp_matches_offline_within_tolerance(tmp_path, composed):
     assert abs(run.metrics['rmse_mm'] - offline['rmse_mm']) < RAMP_TOLERANCE_MM
     assert abs(run.metrics['steady_state_error_mm'] - offline['steady_state_error_mm']) < \
         RAMP_TOLERANCE_MM
-    plant = run.timing['plant_simulator']
-    assert plant['rate_hz'] > 800  # the loop runs at 1 kHz (benchmark has the real figures)
     assert no_leftovers()
 
 

@@ -247,7 +247,9 @@ def timing_figures(bag_run, scenario):
                    'rate_hz': (len(receipts) - 1) / span if span > 0 else None,
                    'samples_missing_on_grid': int(grid - len(stamps)),
                    'sequence_gaps': (int(max(sequences) - min(sequences) + 1 - len(sequences))
-                                     if sequences else None)}
+                                     if sequences else None),
+                   'first_sequence': min(sequences) if sequences else None,
+                   'last_sequence': max(sequences) if sequences else None}
         figures.update({f'interarrival_{k}': v
                         for k, v in _percentiles(list(arrivals)).items()})
         topics[TOPICS[key]] = figures
