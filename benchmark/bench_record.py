@@ -35,7 +35,7 @@ from pneu_teleop.bag.writer import BagWriter  # noqa: E402
 from pneu_teleop.core.config import load_scenario  # noqa: E402
 from pneu_teleop.graph_run import run_graph, start_process, stop_processes  # noqa: E402
 from pneu_teleop.nodes.common import TOPICS  # noqa: E402
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec  # noqa
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec  # noqa
 from _waiting import log_says, wait_until  # noqa: E402, I100
 
 SINE = ['master_reference.trajectory=sine', 'master_reference.amplitude=0.01',
@@ -71,10 +71,11 @@ def writer_cost(samples, work):
                 TOPICS['force']: WrenchCodec().encode(0, 0.0, 0, 0, 0, 0, 0),
                 TOPICS['estimate']: WrenchCodec().encode(0, 0.0, 0, 0, 0, 0, 0),
                 TOPICS['feedback']: WrenchCodec().encode(0, 0.0, 0, 0, 0, 0, 0)}
-    from pneu_teleop.bag.format import KNOWN_TYPES, qos_profile
+    from pneu_teleop.bag.format import qos_profile
+    from pneu_teleop.interface.topics import TOPIC_TYPES
     writer = BagWriter(work / 'writer')
     for topic in payloads:
-        writer.add_topic(topic, KNOWN_TYPES[topic], [qos_profile()])
+        writer.add_topic(topic, TOPIC_TYPES[topic], [qos_profile()])
     began = time.perf_counter()
     for k in range(samples):
         for topic, data in payloads.items():

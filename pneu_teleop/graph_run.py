@@ -18,14 +18,15 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core.config import parameter_file_text
 from pneu_teleop.core.parameters import NODES
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.nodes.common import record_qos, TOPICS
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.runs import (  # noqa: F401 GraphRun re-exported
     assemble, GraphRun, RunSamples, take_diagnostics)
 import rclpy
@@ -280,6 +281,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     executor = EventsExecutor(context=context)
     executor.add_node(observer.node)
     processes = {}
+    INTERRUPT.install()
     try:
         for name, module in groups.items():
             processes[name] = start_process([sys.executable, '-m', module] + ros_args,
@@ -317,6 +319,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         executor.shutdown()
         observer.node.destroy_node()
         rclpy.try_shutdown(context=context)
+        INTERRUPT.restore()
     run = assemble(scenario, observer.samples, lockstep, duration)
     run.metrics_source = 'the run observer'
     if record:
@@ -328,9 +331,46 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     return run
 
 
+class _Interrupted:
+    """
+    SIGINT while a graph runs: noted by the handler, raised between two spins.
+
+    A KeyboardInterrupt raised inside this rclpy's EventsExecutor does not unwind cleanly
+    (a Ctrl-C could hang the run), so the handler only takes note.
+    """
+
+    def __init__(self):
+        self.requested = False
+        self.previous = None
+
+    def install(self):
+        """Take SIGINT over (from the main thread only; elsewhere signals are not ours)."""
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._note)
+
+    def _note(self, signum, frame):
+        self.requested = True
+
+    def restore(self):
+        """Give SIGINT back to the handler it had."""
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+            self.previous = None
+
+    def check(self):
+        """Raise KeyboardInterrupt once a SIGINT has been noted."""
+        if self.requested:
+            self.requested = False
+            raise KeyboardInterrupt
+
+
+INTERRUPT = _Interrupted()
+
+
 def wait_for(executor, processes, work, done, timeout, what):
     deadline = time.monotonic() + timeout
     while not done():
+        INTERRUPT.check()
         for name, process in processes.items():
             if process.poll() is not None:
                 log = (work / f'{name}.log').read_text(encoding='utf-8', errors='replace')

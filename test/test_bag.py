@@ -29,7 +29,7 @@ from pneu_teleop.cli import main
 from pneu_teleop.core.config import load_scenario
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.simulation import simulate
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 import pytest
 import yaml
 
@@ -222,7 +222,7 @@ def _recorder(context, tmp_path, **values):
 @pytest.mark.ros
 def test_recorder_keeps_every_published_byte_with_sequence_numbers(context, tmp_path):
     from pneu_teleop.nodes.common import PUBLISH_QOS
-    from pneu_teleop.nodes.recorder import message_class
+    from pneu_teleop.interface.wire import message_class
     from rclpy.experimental import EventsExecutor
     recorder = _recorder(context, tmp_path)
     source = __import__('rclpy').create_node('source', context=context)
@@ -375,10 +375,11 @@ def test_recorder_and_replay_parameters_through_the_services(context, tmp_path):
 @pytest.mark.ros
 def test_bag_type_hashes_equal_what_rclpy_reports(context):
     """The RIHS01 hash in channel metadata and metadata.yaml is the one rclpy announces."""
-    from pneu_teleop.nodes.recorder import message_class
+    from pneu_teleop.interface.topics import TOPIC_TYPES
+    from pneu_teleop.interface.wire import message_class
     node = __import__('rclpy').create_node('hash_probe', context=context)
     try:
-        for topic, type_name in F.KNOWN_TYPES.items():
+        for topic, type_name in TOPIC_TYPES.items():
             node.create_publisher(message_class(type_name), f'/hash_probe{topic}', 10)
             (info,) = node.get_publishers_info_by_topic(f'/hash_probe{topic}')
             assert str(info.topic_type_hash) == F.type_hash(type_name), type_name

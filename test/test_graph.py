@@ -24,10 +24,14 @@ from pneu_teleop.core.simulation import simulate
 from pneu_teleop.graph_run import (
     clean_shared_memory, MODULES, Observer, run_graph, start_process, stop_processes,
     wait_for, write_parameter_file)
+from pneu_teleop.nodes.plant_simulator import SAMPLE_ZERO
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor
 from std_srvs.srv import Trigger
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _waiting import log_says, wait_until  # noqa: E402, I100
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -43,6 +47,11 @@ PAPER = sorted((ROOT / 'config' / 'paper').glob('*.yaml'))
 # through the estimator) move it: 50 ms, measured up to 20 ms.
 RAMP_TOLERANCE_MM = 0.1
 STEP_TIME_TOLERANCE_S = 0.05
+# Real-time runs put every node under SCHED_FIFO, as deployed (README, executor and
+# priority): a normal-priority process on this shared 2-core machine has been descheduled
+# for up to a second, longer than any input timeout, and the controller then rightly
+# latches its fault. The verdicts and tolerances are about the control, not that stall.
+REALTIME = {'realtime_priority': 50}
 
 
 def no_leftovers():
@@ -88,7 +97,7 @@ def test_lockstep_equals_offline_bit_for_bit(tmp_path, path, composed):
 def test_real_time_ramp_matches_offline_within_tolerance(tmp_path, composed):
     scenario = load_scenario(ROOT / 'config' / 'paper' / 'adaptive_predictive_ramp.yaml')
     offline = simulate(scenario).metrics
-    run = run_graph(scenario, composed=composed, log_dir=tmp_path)
+    run = run_graph(scenario, composed=composed, log_dir=tmp_path, extra_parameters=REALTIME)
     assert run.metrics['stable'] is True
     assert abs(run.metrics['rmse_mm'] - offline['rmse_mm']) < RAMP_TOLERANCE_MM
     assert abs(run.metrics['steady_state_error_mm'] - offline['steady_state_error_mm']) < \
@@ -99,13 +108,14 @@ def test_real_time_ramp_matches_offline_within_tolerance(tmp_path, composed):
 def test_real_time_step_and_unstable_verdicts(tmp_path):
     step = load_scenario(ROOT / 'config' / 'paper' / 'adaptive_predictive_step.yaml')
     offline = simulate(step).metrics
-    run = run_graph(step, composed=True, log_dir=tmp_path / 'step')
+    run = run_graph(step, composed=True, log_dir=tmp_path / 'step', extra_parameters=REALTIME)
     assert run.metrics['stable'] is True
     assert run.metrics['steady_state_error_mm'] < 0.05
     assert abs(run.metrics['rise_time_s'] - offline['rise_time_s']) < STEP_TIME_TOLERANCE_S
     unstable = with_overrides(step, ['controller.mode=adaptive'])
     assert simulate(unstable).metrics['stable'] is False
-    run = run_graph(unstable, composed=True, log_dir=tmp_path / 'unstable')
+    run = run_graph(unstable, composed=True, log_dir=tmp_path / 'unstable',
+                    extra_parameters=REALTIME)
     assert run.metrics['stable'] is False
     assert no_leftovers()
 
@@ -113,13 +123,10 @@ def test_real_time_step_and_unstable_verdicts(tmp_path):
 def test_ctrl_c_on_run_stops_every_process(tmp_path):
     command = [sys.executable, '-m', 'pneu_teleop', 'run',
                str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
-               str(tmp_path)]
+               str(tmp_path), '--set', '/**.realtime_priority=50']
     run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True)
-    deadline = time.monotonic() + 60
-    while not (tmp_path / 'controller.log').exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    time.sleep(5.0)
+    wait_until(log_says(tmp_path / 'plant_simulator.log', SAMPLE_ZERO), 60.0, 'the run')
     run.send_signal(signal.SIGINT)
     _, errors = run.communicate(timeout=30)
     assert run.returncode == 130 and 'interrupted' in errors
@@ -136,14 +143,12 @@ class LiveGraph:
     """The four nodes as separate processes, in real time, with an observer."""
 
     def __init__(self, tmp_path, domain):
-        # the controller under SCHED_FIFO, as deployed (README): a normal-priority process on
-        # this shared machine was once descheduled for a second, longer than any timeout
+        # every node under SCHED_FIFO, as deployed (REALTIME)
         scenario = with_overrides(
             load_scenario(ROOT / 'config' / 'teleop.yaml'),
-            ['controller.state_timeout=0.05', 'controller.reference_timeout=0.05',
-             'controller.realtime_priority=50'])
+            ['controller.state_timeout=0.05', 'controller.reference_timeout=0.05'])
         params = tmp_path / 'scenario.yaml'
-        write_parameter_file(scenario, params, {'wait_for_subscribers': 2})
+        write_parameter_file(scenario, params, {'wait_for_subscribers': 2, **REALTIME})
         self.work = tmp_path
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)

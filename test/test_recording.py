@@ -202,7 +202,7 @@ def test_replaying_a_bag_into_a_controller_re_runs_it(lockstep_bag, tmp_path):
     assert codes['replay'] == 0
     assert codes['recorder'] == 0, (tmp_path / 'recorder.log').read_text()
     commands = {}
-    from pneu_teleop.nodes.wire import PressureCodec
+    from pneu_teleop.interface.wire import PressureCodec
     codec = PressureCodec()
     for record in open_bag(replayed).scan():
         stamp, value, _ = codec.decode(record.data)
@@ -242,7 +242,8 @@ def test_sixty_seconds_at_1khz_without_a_gap(tmp_path):
     changes = []
     tuner = threading.Thread(target=_change_parameter_later, args=(20.0, changes))
     tuner.start()
-    run = run_graph(load_scenario(RAMP), duration=62.0, log_dir=tmp_path / 'logs', record=bag)
+    run = run_graph(load_scenario(RAMP), duration=62.0, log_dir=tmp_path / 'logs', record=bag,
+                    extra_parameters={'realtime_priority': 50})  # as deployed (test_graph)
     tuner.join()
     assert changes == [True]
     assert run.metrics_source == f'the bag {bag}'

@@ -4,7 +4,7 @@ import math
 
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import WrenchStamped
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import FluidPressure, JointState

@@ -21,11 +21,12 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
+from pneu_teleop.bag import format as F
 from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core.config import load_scenario, parse_parameter_text
 from pneu_teleop.core.errors import ConfigError
-from pneu_teleop.nodes.common import TOPICS
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.interface.topics import DIAGNOSTICS, PARAMETER_EVENTS, TOPICS
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.runs import assemble, RunSamples, take_diagnostics
 
 # topics published once per sample by a single node: the sequence and stamp-grid checks
@@ -85,9 +86,9 @@ def read_run(path):
     for record in bag.messages():
         key = names.get(record.topic)
         if key is None:
-            if record.topic == '/parameter_events':
+            if record.topic == PARAMETER_EVENTS:
                 run.parameter_changes.extend(_parameter_changes(record))
-            elif record.topic == '/diagnostics':
+            elif record.topic == DIAGNOSTICS:
                 _diagnostics(record, run.diagnostics)
             continue
         if key == 'state':
@@ -110,21 +111,39 @@ def read_run(path):
     return run
 
 
+# rcl_interfaces/msg/ParameterType -> the field of ParameterValue that holds the value
+_PARAMETER_FIELDS = {1: 'bool_value', 2: 'integer_value', 3: 'double_value',
+                     4: 'string_value', 5: 'byte_array_value', 6: 'bool_array_value',
+                     7: 'integer_array_value', 8: 'double_array_value',
+                     9: 'string_array_value'}
+
+
+def parameter_value(value):
+    """
+    Return a ``rcl_interfaces/ParameterValue`` as a Python value (``None`` when not set).
+
+    :param value: the decoded message
+    :returns: bool, int, float, str or a list of them
+    """
+    field_name = _PARAMETER_FIELDS.get(int(value.type))
+    if field_name is None:
+        return None
+    held = getattr(value, field_name)
+    return held.tolist() if hasattr(held, 'tolist') else \
+        (list(held) if isinstance(held, (list, tuple)) else held)
+
+
 def _parameter_changes(record):
-    from rcl_interfaces.msg import ParameterEvent
-    from rclpy.parameter import parameter_value_to_python
-    from rclpy.serialization import deserialize_message
-    event = deserialize_message(record.data, ParameterEvent)
+    event = F.deserialize(record.data, 'rcl_interfaces/msg/ParameterEvent')
     return [{'time_ns': record.log_time, 'stamp_ns': record.publish_time,
              'node': event.node, 'name': parameter.name,
-             'value': parameter_value_to_python(parameter.value)}
+             'value': parameter_value(parameter.value)}
             for parameter in event.changed_parameters]
 
 
 def _diagnostics(record, latest):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.serialization import deserialize_message
-    take_diagnostics(deserialize_message(record.data, DiagnosticArray), latest)
+    take_diagnostics(F.deserialize(record.data, 'diagnostic_msgs/msg/DiagnosticArray'),
+                     latest)
 
 
 def analyze(path, duration=None):

@@ -30,21 +30,6 @@ ROSBAG2_RECORD = 'rosbag2'
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 
 
-# the types of DESIGN section 3's topics (and /parameter_events): recorded from the start,
-# without waiting for discovery to report them (that can take one ~3 s announcement period)
-KNOWN_TYPES = {
-    '/master/reference': 'trajectory_msgs/msg/JointTrajectory',
-    '/slave/joint_states': 'sensor_msgs/msg/JointState',
-    '/slave/pressure_command': 'sensor_msgs/msg/FluidPressure',
-    '/slave/force': 'geometry_msgs/msg/WrenchStamped',
-    '/controller/disturbance_estimate': 'geometry_msgs/msg/WrenchStamped',
-    '/master/force_feedback': 'geometry_msgs/msg/WrenchStamped',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-}
-
-
 class BagError(OSError):
     """A bag cannot be written, read or repaired."""
 
@@ -85,6 +70,17 @@ def message_definition(type_name):
     except KeyError as error:
         raise BagError(f'unknown message type {type_name!r}') from error
     return text
+
+
+def deserialize(data, type_name):
+    """
+    Decode CDR bytes of a known type without rclpy (the ``rosbags`` Jazzy type store).
+
+    :param data: the CDR bytes
+    :param type_name: e.g. ``diagnostic_msgs/msg/DiagnosticArray``
+    :returns: the message, with the ROS field names
+    """
+    return _typestore().deserialize_cdr(bytes(data), type_name)
 
 
 @functools.lru_cache(maxsize=None)

@@ -18,12 +18,13 @@ from pneu_teleop.bag import format as F
 from pneu_teleop.bag.writer import BagWriter
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import ForceReflector
-from pneu_teleop.nodes.common import PUBLISH_QOS, TOPICS
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.interface import qos
+from pneu_teleop.interface.topics import TOPIC_TYPES, TOPICS
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 
 
 def _qos():
-    return [F.qos_profile(depth=PUBLISH_QOS.depth)]
+    return [F.qos_profile(depth=qos.PUBLISH.depth)]
 
 
 def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
@@ -56,7 +57,7 @@ def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
                                             'path': scenario.source})
     names = ('reference', 'state', 'force', 'command', 'estimate', 'feedback')
     for name in names:
-        writer.add_topic(TOPICS[name], F.KNOWN_TYPES[TOPICS[name]], _qos())
+        writer.add_topic(TOPICS[name], TOPIC_TYPES[TOPICS[name]], _qos())
     use_estimate = scenario.reflector.source == 'estimate'
     for k in range(runs.x1.size):
         stamp = k * period_ns

@@ -21,7 +21,6 @@ naming the file, the parameter and the rule.
 """
 
 from dataclasses import dataclass, field
-import math
 import pathlib
 
 from pneu_teleop.core import parameters as P
@@ -30,24 +29,32 @@ from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.stability import stability_advisories, stability_violations
 
 
+def _default(node: str, name: str):
+    """Return a parameter's default from the table (lists as tuples: the configs are frozen)."""
+    spec = P.node_specs(node)[name]
+    if spec.default_from:
+        return _default(node, spec.default_from)
+    return tuple(spec.default) if isinstance(spec.default, list) else spec.default
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Slave controller settings (DESIGN section 4, ``controller``)."""
 
-    mode: str = 'adaptive_predictive'
-    delay_steps: int = 20
-    c1: float = 25.0
-    c2: float = 40.0
-    c3: float = 30.0
-    damping: float = 10.0
-    mass: float = 1.0
-    piston_area: float = 1.0
-    known_disturbance: float = 0.0
-    predictor_inputs: str = 'control_law'
-    pressure_min: float = -math.inf
-    pressure_max: float = math.inf
-    mode_switch_blend: float = 0.05
-    sample_period: float = 0.001
+    mode: str = _default(P.CONTROLLER, 'mode')
+    delay_steps: int = _default(P.CONTROLLER, 'delay_steps')
+    c1: float = _default(P.CONTROLLER, 'c1')
+    c2: float = _default(P.CONTROLLER, 'c2')
+    c3: float = _default(P.CONTROLLER, 'c3')
+    damping: float = _default(P.CONTROLLER, 'damping')
+    mass: float = _default(P.CONTROLLER, 'mass')
+    piston_area: float = _default(P.CONTROLLER, 'piston_area')
+    known_disturbance: float = _default(P.CONTROLLER, 'known_disturbance')
+    predictor_inputs: str = _default(P.CONTROLLER, 'predictor_inputs')
+    pressure_min: float = _default(P.CONTROLLER, 'pressure_min')
+    pressure_max: float = _default(P.CONTROLLER, 'pressure_max')
+    mode_switch_blend: float = _default(P.CONTROLLER, 'mode_switch_blend')
+    sample_period: float = _default(P.CONTROLLER, 'sample_period')
 
 
 @dataclass(frozen=True)
@@ -58,18 +65,18 @@ class DisturbanceConfig:
     The layer tuples are all of one length (the number of tissue layers).
     """
 
-    offset: float = 0.0
-    stiffness: float = 0.0
-    damping: float = 0.0
-    square_amplitude: float = 0.0
-    square_frequency: float = 0.5
-    layer_depths: tuple = ()
-    layer_stiffness: tuple = ()
-    layer_puncture_force: tuple = ()
-    layer_cutting_force: tuple = ()
-    layer_friction: tuple = ()
-    layer_viscous_friction: tuple = ()
-    friction_velocity: float = 1e-3
+    offset: float = _default(P.PLANT, 'disturbance.offset')
+    stiffness: float = _default(P.PLANT, 'disturbance.stiffness')
+    damping: float = _default(P.PLANT, 'disturbance.damping')
+    square_amplitude: float = _default(P.PLANT, 'disturbance.square_amplitude')
+    square_frequency: float = _default(P.PLANT, 'disturbance.square_frequency')
+    layer_depths: tuple = _default(P.PLANT, 'disturbance.layer_depths')
+    layer_stiffness: tuple = _default(P.PLANT, 'disturbance.layer_stiffness')
+    layer_puncture_force: tuple = _default(P.PLANT, 'disturbance.layer_puncture_force')
+    layer_cutting_force: tuple = _default(P.PLANT, 'disturbance.layer_cutting_force')
+    layer_friction: tuple = _default(P.PLANT, 'disturbance.layer_friction')
+    layer_viscous_friction: tuple = _default(P.PLANT, 'disturbance.layer_viscous_friction')
+    friction_velocity: float = _default(P.PLANT, 'disturbance.friction_velocity')
 
     @property
     def layer_count(self):
@@ -81,17 +88,17 @@ class DisturbanceConfig:
 class PlantConfig:
     """Delayed-pressure actuator simulator settings (``plant_simulator``)."""
 
-    mass: float = 1.0
-    damping: float = 10.0
-    piston_area: float = 1.0
-    delay_steps: int = 20
-    delay_mode: str = 'fixed'
-    delay_min_steps: int = 1
-    seed: int = 0
-    integration_step: float = 1e-5
+    mass: float = _default(P.PLANT, 'mass')
+    damping: float = _default(P.PLANT, 'damping')
+    piston_area: float = _default(P.PLANT, 'piston_area')
+    delay_steps: int = _default(P.PLANT, 'delay_steps')
+    delay_mode: str = _default(P.PLANT, 'delay_mode')
+    delay_min_steps: int = _default(P.PLANT, 'delay_min_steps')
+    seed: int = _default(P.PLANT, 'seed')
+    integration_step: float = _default(P.PLANT, 'integration_step')
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
-    lockstep: bool = False
-    sample_period: float = 0.001
+    lockstep: bool = _default(P.PLANT, 'lockstep')
+    sample_period: float = _default(P.PLANT, 'sample_period')
 
     @property
     def substeps(self):
@@ -103,17 +110,17 @@ class PlantConfig:
 class ReferenceConfig:
     """Scripted master trajectory settings (``master_reference``)."""
 
-    trajectory: str = 'ramp'
-    start_time: float = 0.5
-    amplitude: float = 0.01
-    velocity: float = 0.01
-    frequency: float = 0.5
-    waypoint_times: tuple = ()
-    waypoint_positions: tuple = ()
-    duration: float = 3.0
-    preview_steps: int = 20
-    feedforward: bool = True
-    sample_period: float = 0.001
+    trajectory: str = _default(P.MASTER, 'trajectory')
+    start_time: float = _default(P.MASTER, 'start_time')
+    amplitude: float = _default(P.MASTER, 'amplitude')
+    velocity: float = _default(P.MASTER, 'velocity')
+    frequency: float = _default(P.MASTER, 'frequency')
+    waypoint_times: tuple = _default(P.MASTER, 'waypoint_times')
+    waypoint_positions: tuple = _default(P.MASTER, 'waypoint_positions')
+    duration: float = _default(P.MASTER, 'duration')
+    preview_steps: int = _default(P.MASTER, 'preview_steps')
+    feedforward: bool = _default(P.MASTER, 'feedforward')
+    sample_period: float = _default(P.MASTER, 'sample_period')
 
     @property
     def samples(self):
@@ -125,13 +132,13 @@ class ReferenceConfig:
 class ReflectorConfig:
     """Force-feedback settings (``force_reflector``)."""
 
-    source: str = 'sensor'
-    force_scale: float = 1.0
-    cutoff_frequency: float = 20.0
-    force_limit: float = 5.0
-    rate_limit: float = 500.0
-    timeout: float = 0.05
-    sample_period: float = 0.001
+    source: str = _default(P.REFLECTOR, 'source')
+    force_scale: float = _default(P.REFLECTOR, 'force_scale')
+    cutoff_frequency: float = _default(P.REFLECTOR, 'cutoff_frequency')
+    force_limit: float = _default(P.REFLECTOR, 'force_limit')
+    rate_limit: float = _default(P.REFLECTOR, 'rate_limit')
+    timeout: float = _default(P.REFLECTOR, 'timeout')
+    sample_period: float = _default(P.REFLECTOR, 'sample_period')
 
 
 @dataclass(frozen=True)
@@ -321,43 +328,44 @@ def resolve_values(given, source):
     :returns: {node: {name: value}} for each node, every declared parameter present
     :raises ConfigError: unknown name, wrong type or out-of-range value
     """
-    shared_specs = {spec.name: spec for spec in P.SHARED_PARAMS}
-    shared = {}
     given = {node: {name: value for name, value in params.items() if not ros_owned(name)}
              for node, params in given.items()}
-    for name, value in given.get(P.SHARED, {}).items():
+    shared = given.get(P.SHARED, {})
+    _check_shared(shared, source)
+    return {node: _resolve_node(node, given.get(node, {}), shared, source)
+            for node in P.NODES + tuple(n for n in P.TOOL_NODES if n in given)}
+
+
+def _check_shared(shared, source):
+    shared_specs = {spec.name: spec for spec in P.SHARED_PARAMS}
+    for name, value in shared.items():
         if not any(name in P.node_specs(node) for node in P.NODES):
             raise ConfigError(f'{source}: /**.{name}: unknown parameter')
-        spec = shared_specs.get(name)
-        if spec is not None:
-            shared[name] = _checked(spec, value, source, P.SHARED)
-    values = {}
-    for node in P.NODES + tuple(n for n in P.TOOL_NODES if n in given):
-        specs = P.node_specs(node)
-        own = given.get(node, {})
-        for name in own:
-            if name not in specs:
-                raise ConfigError(f'{source}: {node}.{name}: unknown parameter '
-                                  f'(see "pneu-teleop params")')
-        resolved = {}
-        pending = []
-        for name, spec in specs.items():
-            if name in own:
-                resolved[name] = _checked(spec, own[name], source, node)
-            elif name in given.get(P.SHARED, {}):
-                resolved[name] = _checked(spec, given[P.SHARED][name], source, P.SHARED)
-            elif spec.default_from:
-                pending.append(spec)
-            else:
-                resolved[name] = _copy(spec.default)
-        for spec in pending:
-            if spec.default_from == spec.name:
-                base = shared.get(spec.name, shared_specs[spec.name].default)
-            else:
-                base = resolved[spec.default_from]
-            resolved[spec.name] = _checked(spec, base, source, node)
-        values[node] = resolved
-    return values
+        if name in shared_specs:
+            _checked(shared_specs[name], value, source, P.SHARED)
+
+
+def _resolve_node(node, own, shared, source):
+    """One node's values: its own, else the shared ones (``/**``), else the table's."""
+    specs = P.node_specs(node)
+    for name in own:
+        if name not in specs:
+            raise ConfigError(f'{source}: {node}.{name}: unknown parameter '
+                              f'(see "pneu-teleop params")')
+    resolved = {}
+    following = []
+    for name, spec in specs.items():
+        if name in own:
+            resolved[name] = _checked(spec, own[name], source, node)
+        elif name in shared:
+            resolved[name] = _checked(spec, shared[name], source, P.SHARED)
+        elif spec.default_from:
+            following.append(spec)
+        else:
+            resolved[name] = _copy(spec.default)
+    for spec in following:  # defaults that follow another value (preview_steps)
+        resolved[spec.name] = _checked(spec, resolved[spec.default_from], source, node)
+    return resolved
 
 
 # parameters every rclpy node declares itself: a parameter file may set them for any node

@@ -54,6 +54,7 @@ RECORDED_TOPICS = ['/master/reference', '/slave/joint_states', '/slave/pressure_
                    '/master/force_feedback', '/diagnostics', '/parameter_events']
 
 MAX_DELAY_STEPS = 1000
+DELAY_STEPS = 20  # the paper's N
 
 
 @dataclass(frozen=True)
@@ -182,7 +183,7 @@ _NON_NEGATIVE = {'low': 0.0}
 SHARED_PARAMS = (
     _p('sample_period', DOUBLE, 0.001, 's',
        'Control sample period T of every loop', low=1e-5, high=0.1, read_only=True),
-    _p('delay_steps', INTEGER, 20, 'samples',
+    _p('delay_steps', INTEGER, DELAY_STEPS, 'samples',
        "Input delay N in samples (shared nominal value; the plant's is the true delay)",
        low=0, high=MAX_DELAY_STEPS),
     _p('lockstep', BOOL, False, '',
@@ -207,9 +208,9 @@ CONTROLLER_PARAMS = (
     _p('mode', STRING, 'adaptive_predictive', '',
        'Control law: baseline (Eq. 9), adaptive (Eq. 16), predictive (Eq. 25) or '
        'adaptive_predictive (Eq. 36)', choices=CONTROLLER_MODES),
-    _p('delay_steps', INTEGER, None, 'samples',
-       'Nominal input delay N used by the predictor (defaults to the shared delay_steps)',
-       low=0, high=MAX_DELAY_STEPS, default_from='delay_steps'),
+    _p('delay_steps', INTEGER, DELAY_STEPS, 'samples',
+       'Nominal input delay N used by the predictor (the shared delay_steps, unless set here)',
+       low=0, high=MAX_DELAY_STEPS),
     _p('c1', DOUBLE, 25.0, '1/s', 'Sliding-variable bandwidth c1 (Eq. 5)', **_POSITIVE),
     _p('c2', DOUBLE, 40.0, '1/s', 'Sliding-variable convergence gain c2 (Eq. 9); c2 T < 1',
        **_POSITIVE),
@@ -244,9 +245,9 @@ PLANT_PARAMS = (
     _p('mass', DOUBLE, 1.0, 'kg', 'Moving mass m (Eq. 1)', **_POSITIVE),
     _p('damping', DOUBLE, 10.0, 'N s/m', 'Viscous damping b (Eq. 1)', **_NON_NEGATIVE),
     _p('piston_area', DOUBLE, 1.0, 'm^2', 'Piston area A (Eq. 1)', **_POSITIVE),
-    _p('delay_steps', INTEGER, None, 'samples',
-       'True input delay (the maximum when random; defaults to the shared delay_steps)',
-       low=0, high=MAX_DELAY_STEPS, read_only=True, default_from='delay_steps'),
+    _p('delay_steps', INTEGER, DELAY_STEPS, 'samples',
+       'True input delay (the maximum when random; the shared delay_steps, unless set here)',
+       low=0, high=MAX_DELAY_STEPS, read_only=True),
     _p('delay_mode', STRING, 'fixed', '',
        'fixed: always delay_steps; random: a fresh uniform integer in '
        '[delay_min_steps, delay_steps] every sample', choices=DELAY_MODES, read_only=True),

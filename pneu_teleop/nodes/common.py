@@ -5,17 +5,13 @@ Parameters from the table, QoS, timing, diagnostics, and the Jazzy node life cyc
 
 Nodes only convert messages and call :mod:`pneu_teleop.core`; nothing numerical lives here.
 
-QoS (DESIGN section 3): the control topics (reference, state, command, force, estimate,
-feedback) are RELIABLE and VOLATILE. On loopback reliability costs little, and a lockstep run
-must never lose a sample. Writers keep the last 1000 samples (1 s), so a slower reader such as
-a recorder catches up without loss; the control loop's readers keep 10 and use the newest
-sample (or, in lockstep, the one whose stamp they wait for), so no backlog adds latency.
-``/diagnostics`` uses the ROS default (RELIABLE, KEEP_LAST 10).
+QoS: the profiles of :mod:`pneu_teleop.interface.qos` (DESIGN section 3) as rclpy objects.
 """
 
 import array
 import bisect
 import faulthandler
+import functools
 import math
 import os
 import signal
@@ -27,6 +23,8 @@ import numpy as np
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.interface import qos as interface_qos
+from pneu_teleop.interface.topics import JOINT, TOPICS  # noqa: F401 re-exported
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
 import rclpy
@@ -41,67 +39,59 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-# Writers keep 1 s of samples, so a reader that falls behind (a recorder, the run observer,
-# a process starved on a 2-core machine) catches up without loss.
-PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                         reliability=ReliabilityPolicy.RELIABLE)
-# The control loop's readers: a short queue; they use the newest sample (or the one whose
-# stamp they wait for in lockstep, where one sample is in flight at a time).
-CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE)
-# Readers that must see every sample (recorders, the run observer).
-RECORD_QOS = PUBLISH_QOS
-# Lockstep: every sample counts and there is no real-time latency to protect, so writers and
-# readers keep 20 s of samples (memory is taken only as it is used): a recorder or observer
-# starved on a loaded machine while the graph runs at several times real time, or a source
-# that does not wait for answers (a replayed bag), loses nothing.
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
-                          reliability=ReliabilityPolicy.RELIABLE)
+
+@functools.lru_cache(maxsize=None)
+def qos_profile(spec):
+    """
+    Return the rclpy profile of an interface QoS.
+
+    :param spec: a :class:`pneu_teleop.interface.qos.Qos`
+    :returns: the :class:`rclpy.qos.QoSProfile`
+    """
+    reliability = ReliabilityPolicy.RELIABLE if spec.reliable else \
+        ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=spec.depth,
+                      reliability=reliability)
+
+
+PUBLISH_QOS = qos_profile(interface_qos.PUBLISH)
+CONTROL_QOS = qos_profile(interface_qos.CONTROL)
+RECORD_QOS = qos_profile(interface_qos.RECORD)
+LOCKSTEP_QOS = qos_profile(interface_qos.LOCKSTEP)
 
 
 def publish_qos(lockstep):
     """
-    Return the QoS of a control-topic writer.
+    Return the profile of a control-topic writer (:func:`interface.qos.publish_qos`).
 
     :param lockstep: every sample counts
-    :returns: :data:`LOCKSTEP_QOS` in lockstep, else :data:`PUBLISH_QOS`
+    :returns: the profile
     """
-    return LOCKSTEP_QOS if lockstep else PUBLISH_QOS
+    return qos_profile(interface_qos.publish_qos(lockstep))
 
 
 def record_qos(lockstep):
     """
-    Return the QoS of a reader that must see every sample (recorder, run observer).
+    Return the profile of a reader that must see every sample (recorder, run observer).
 
     :param lockstep: the graph runs in lockstep
-    :returns: :data:`LOCKSTEP_QOS` in lockstep, else :data:`RECORD_QOS`
+    :returns: the profile
     """
-    return LOCKSTEP_QOS if lockstep else RECORD_QOS
+    return qos_profile(interface_qos.record_qos(lockstep))
 
 
 def input_qos(lockstep):
     """
-    Return the QoS of a control-loop input.
+    Return the profile of a control-loop input (:func:`interface.qos.input_qos`).
 
     :param lockstep: every sample counts, in stamp order (else the newest does)
-    :returns: :data:`LOCKSTEP_QOS` in lockstep, else :data:`CONTROL_QOS`
+    :returns: the profile
     """
-    return LOCKSTEP_QOS if lockstep else CONTROL_QOS
+    return qos_profile(interface_qos.input_qos(lockstep))
 
-
-JOINT = 'insertion'
 
 # seconds a node's teardown may take after its safe output is published
 TEARDOWN_LIMIT = 3.0
-
-TOPICS = {
-    'reference': '/master/reference',
-    'state': '/slave/joint_states',
-    'command': '/slave/pressure_command',
-    'force': '/slave/force',
-    'estimate': '/controller/disturbance_estimate',
-    'feedback': '/master/force_feedback',
-}
 
 _KINDS = {
     P.DOUBLE: ParameterType.PARAMETER_DOUBLE,
@@ -391,11 +381,7 @@ class TeleopNode(Node):
         for spec in ordered:
             default = spec.default
             if spec.default_from:
-                source = spec.default_from
-                if source == spec.name:
-                    default = next(s.default for s in P.SHARED_PARAMS if s.name == source)
-                else:
-                    default = self.get_parameter(source).value
+                default = self.get_parameter(spec.default_from).value
             try:
                 self.declare_parameter(spec.name, default, descriptor(spec))
             except (InvalidParameterTypeException, InvalidParameterValueException) as error:
@@ -453,7 +439,7 @@ class TeleopNode(Node):
         """
         Decode a serialized input; one that cannot be read is dropped and counted.
 
-        :param codec: a codec of :mod:`pneu_teleop.nodes.wire`
+        :param codec: a codec of :mod:`pneu_teleop.interface.wire`
         :param data: the CDR bytes
         :returns: the decoded tuple, or ``None``
         """

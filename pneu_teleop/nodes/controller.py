@@ -40,11 +40,11 @@ from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import controller_config
 from pneu_teleop.core.controllers import Controller
+from pneu_teleop.interface.wire import (
+    PressureCodec, StateCodec, window_from_message, WindowCodec, WrenchCodec)
 from pneu_teleop.nodes.common import (
     finite, input_qos, JOINT, LoopStats, publish_qos, run_nodes, stamp_ns, StampedBuffer,
     TeleopNode, TOPICS)
-from pneu_teleop.nodes.wire import (
-    PressureCodec, StateCodec, window_from_message, WindowCodec, WrenchCodec)
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory

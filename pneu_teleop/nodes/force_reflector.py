@@ -16,9 +16,9 @@ from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reflector_config
 from pneu_teleop.core.reflector import ForceReflector
+from pneu_teleop.interface.wire import WrenchCodec
 from pneu_teleop.nodes.common import (
     finite, input_qos, LoopStats, publish_qos, run_nodes, stamp_ns, TeleopNode, TOPICS)
-from pneu_teleop.nodes.wire import WrenchCodec
 
 WATCHDOG_PERIOD = 0.01
 

@@ -28,10 +28,10 @@ from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
+from pneu_teleop.interface.wire import StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.nodes.common import (
     CONTROL_QOS, due_sample, finite, input_qos, JOINT, LoopStats, PUBLISH_QOS, publish_qos,
     run_nodes, sample_index, TeleopNode, TOPICS)
-from pneu_teleop.nodes.wire import StateCodec, WindowCodec, WrenchCodec
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 

@@ -32,16 +32,19 @@ from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WrenchCodec
 from pneu_teleop.nodes.common import (
     due_sample, finite, input_qos, LoopStats, publish_qos, run_nodes, sample_index, stamp_ns,
     TeleopNode,
     TOPICS)
-from pneu_teleop.nodes.wire import PressureCodec, StateCodec, WrenchCodec
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
 
 MAX_CATCH_UP = 100
 PEER_SETTLE = 0.5
+
+# logged once, when the run begins (tests and users wait for it)
+SAMPLE_ZERO = 'sample 0 published'
 
 
 class PlantSimulatorNode(TeleopNode):
@@ -75,7 +78,7 @@ class PlantSimulatorNode(TeleopNode):
         self.force_pub = self.create_publisher(WrenchStamped, TOPICS['force'], writers)
         self.clock_pub = self.create_publisher(ClockMessage, '/clock', 10) \
             if self.lockstep else None
-        # raw: messages are packed and unpacked by pneu_teleop.nodes.wire, much faster than
+        # raw: messages are packed and unpacked by pneu_teleop.interface.wire, much faster than
         # rclpy's Python message objects; the bytes on the wire are the standard CDR
         self.command_sub = self.create_subscription(
             FluidPressure, TOPICS['command'], self.on_command_bytes, input_qos(self.lockstep),
@@ -147,6 +150,7 @@ class PlantSimulatorNode(TeleopNode):
             self.k = 0
             self._publish_sample(0.0)
             self.loop.tick(now_ns * 1e-9)
+            self.get_logger().info(f'{SAMPLE_ZERO}: every peer is matched, running')
             return
         due = due_sample(now_ns - self.start_steady_ns, self.period_ns)
         previous = self.k
@@ -171,6 +175,7 @@ class PlantSimulatorNode(TeleopNode):
         self.k = 0
         self._publish_clock()
         self._publish_sample(0.0)
+        self.get_logger().info(f'{SAMPLE_ZERO}: every peer is matched, running (lockstep)')
         self.waiting_since = self.monotonic()
 
     def _publish_clock(self):

@@ -28,7 +28,6 @@ The ``recorder`` node: every message of the graph's topics into a rosbag2 bag (D
 """
 
 import datetime
-import importlib
 import os
 import socket
 import sys
@@ -40,6 +39,8 @@ from pneu_teleop.bag.writer import BagWriter
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import recorder_config
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.interface.topics import TOPIC_TYPES
+from pneu_teleop.interface.wire import message_class
 from pneu_teleop.nodes.common import record_qos, run_nodes, TeleopNode
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
@@ -77,21 +78,6 @@ def params_files(argv):
         if arg == '--params-file':
             files.append(argv[index + 1])
     return files
-
-
-def message_class(type_name):
-    """
-    Import the Python class of a message type.
-
-    :param type_name: ``package/msg/Name``
-    :returns: the class
-    :raises ValueError: when it is not of that form or not installed
-    """
-    package, _, name = type_name.partition('/msg/')
-    try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError) as error:
-        raise ValueError(f'message type {type_name!r} is not installed') from error
 
 
 class _Intake:
@@ -190,8 +176,8 @@ class RecorderNode(TeleopNode):
                         {'parameters.yaml': '\n'.join(texts), 'path': ' '.join(files)})
 
     def _type_of(self, topic):
-        if topic in F.KNOWN_TYPES:
-            return F.KNOWN_TYPES[topic]
+        if topic in TOPIC_TYPES:
+            return TOPIC_TYPES[topic]
         for name, types in self.get_topic_names_and_types():
             if name == topic and types:
                 return types[0]

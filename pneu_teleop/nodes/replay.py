@@ -19,8 +19,8 @@ from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import replay_config
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.interface.wire import message_class
 from pneu_teleop.nodes.common import LOCKSTEP_QOS, run_nodes, TeleopNode
-from pneu_teleop.nodes.recorder import message_class
 from rosgraph_msgs.msg import Clock
 
 TICK = 0.001

@@ -10,11 +10,11 @@ serialisation (checked against ``rclpy.serialization`` in the tests), so every o
 subscriber sees an ordinary message. A window of any other layout is decoded by rclpy.
 """
 
+import importlib
 import struct
 
-from pneu_teleop.nodes.common import JOINT
-from rclpy.serialization import deserialize_message
-from trajectory_msgs.msg import JointTrajectory
+
+from pneu_teleop.interface.topics import JOINT
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
 
@@ -142,11 +142,39 @@ class WindowCodec:
 
     @staticmethod
     def _decode_any(data):
-        try:
-            message = deserialize_message(data, JointTrajectory)
-        except (RuntimeError, ValueError, TypeError):
-            return None  # not a JointTrajectory: the caller counts it as rejected
-        return window_from_message(message)
+        message = deserialize(data, 'trajectory_msgs/msg/JointTrajectory')
+        # not a JointTrajectory: the caller counts it as rejected
+        return None if message is None else window_from_message(message)
+
+
+def message_class(type_name):
+    """
+    Import the Python class of a message type.
+
+    :param type_name: ``package/msg/Name``
+    :returns: the class
+    :raises ValueError: when it is not of that form or not installed
+    """
+    package, _, name = type_name.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f'message type {type_name!r} is not installed') from error
+
+
+def deserialize(data, type_name):
+    """
+    Decode CDR bytes of any layout with rclpy (imported here only: the slow path).
+
+    :param data: the CDR bytes
+    :param type_name: ``package/msg/Name``
+    :returns: the message, or ``None`` when the bytes are not such a message
+    """
+    from rclpy.serialization import deserialize_message
+    try:
+        return deserialize_message(data, message_class(type_name))
+    except (RuntimeError, ValueError, TypeError):
+        return None
 
 
 def window_from_message(message):
@@ -185,10 +213,10 @@ class _FixedCodec:
 
     Subclasses give the layout (:meth:`_layout`), the constant fields the decoder checks
     (``_constants``: {field index: value}), where the doubles are (``_doubles``), the message
-    type (``TYPE``) and how to read the doubles from a message (:meth:`_from_message`).
+    type (``TYPE_NAME``) and how to read the doubles from a message (:meth:`_from_message`).
     """
 
-    TYPE = None
+    TYPE_NAME = ''
 
     def __init__(self):
         self.struct = self._layout()
@@ -204,7 +232,7 @@ class _FixedCodec:
 
         :param stamp_ns: header stamp (ns)
         :param doubles: the message's values, in layout order
-        :returns: the CDR bytes, publishable as a serialized message of :attr:`TYPE`
+        :returns: the CDR bytes, publishable as a serialized message of :attr:`TYPE_NAME`
         """
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
         values = self._template
@@ -228,11 +256,8 @@ class _FixedCodec:
             if all(fields[i] == value for i, value in self._constants.items()):
                 return (fields[0] * 1_000_000_000 + fields[1],) + \
                     tuple(fields[i] for i in self._doubles)
-        try:
-            message = deserialize_message(data, self.TYPE)
-        except (RuntimeError, ValueError, TypeError):
-            return None
-        doubles = self._from_message(message)
+        message = deserialize(data, self.TYPE_NAME)
+        doubles = None if message is None else self._from_message(message)
         if doubles is None:
             return None
         stamp = message.header.stamp
@@ -242,7 +267,7 @@ class _FixedCodec:
 class StateCodec(_FixedCodec):
     """``sensor_msgs/JointState`` of joint ``insertion``: (x1, x2, effort)."""
 
-    from sensor_msgs.msg import JointState as TYPE
+    TYPE_NAME = 'sensor_msgs/msg/JointState'
 
     def _layout(self):
         layout = _Layout()
@@ -271,7 +296,7 @@ class StateCodec(_FixedCodec):
 class PressureCodec(_FixedCodec):
     """``sensor_msgs/FluidPressure``: (fluid_pressure, variance)."""
 
-    from sensor_msgs.msg import FluidPressure as TYPE
+    TYPE_NAME = 'sensor_msgs/msg/FluidPressure'
 
     def _layout(self):
         layout = _Layout()
@@ -290,7 +315,7 @@ class PressureCodec(_FixedCodec):
 class WrenchCodec(_FixedCodec):
     """``geometry_msgs/WrenchStamped``: (force x, y, z, torque x, y, z)."""
 
-    from geometry_msgs.msg import WrenchStamped as TYPE
+    TYPE_NAME = 'geometry_msgs/msg/WrenchStamped'
 
     def _layout(self):
         layout = _Layout()

@@ -1,0 +1,60 @@
+"""
+The QoS of every topic (DESIGN section 3), as plain data; ``nodes.qos`` makes the profiles.
+
+The control topics are RELIABLE and VOLATILE: on loopback reliability costs little, and a
+lockstep run must never lose a sample. Writers keep the last 1000 samples (1 s). Readers that
+must see every sample (a recorder, the run observer) keep 10 s: while their process is
+stalled on a loaded machine, the middleware's own thread goes on filling their queue, so they
+catch up without loss. The control loop's readers keep 10 and use the newest sample (or, in
+lockstep, the one whose stamp they wait for), so no backlog adds latency. In lockstep every
+sample counts and there is no latency to protect: writers and readers keep 20 s (memory is
+taken only as it is used), so a recorder or observer starved while the graph runs at several
+times real time, or a source that does not wait for answers (a replayed bag), loses nothing.
+``/diagnostics`` uses the ROS default (RELIABLE, KEEP_LAST 10).
+"""
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Qos:
+    """A RELIABLE, VOLATILE, KEEP_LAST profile of a given depth."""
+
+    depth: int
+    reliable: bool = True
+
+
+PUBLISH = Qos(depth=1000)     # writers: 1 s of samples
+CONTROL = Qos(depth=10)       # control-loop readers: the newest sample
+RECORD = Qos(depth=10000)     # readers that must see every sample: 10 s
+LOCKSTEP = Qos(depth=20000)   # lockstep: 20 s, every sample, in stamp order
+
+
+def publish_qos(lockstep: bool) -> Qos:
+    """
+    Return the QoS of a control-topic writer.
+
+    :param lockstep: every sample counts
+    :returns: :data:`LOCKSTEP` in lockstep, else :data:`PUBLISH`
+    """
+    return LOCKSTEP if lockstep else PUBLISH
+
+
+def record_qos(lockstep: bool) -> Qos:
+    """
+    Return the QoS of a reader that must see every sample (recorder, run observer).
+
+    :param lockstep: the graph runs in lockstep
+    :returns: :data:`LOCKSTEP` in lockstep, else :data:`RECORD`
+    """
+    return LOCKSTEP if lockstep else RECORD
+
+
+def input_qos(lockstep: bool) -> Qos:
+    """
+    Return the QoS of a control-loop input.
+
+    :param lockstep: every sample counts, in stamp order (else the newest does)
+    :returns: :data:`LOCKSTEP` in lockstep, else :data:`CONTROL`
+    """
+    return LOCKSTEP if lockstep else CONTROL

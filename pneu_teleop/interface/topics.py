@@ -1,0 +1,38 @@
+"""
+The graph's topics (DESIGN section 3): names, message types and the joint name.
+
+Every other module takes these from here: the nodes, the recorder, the bag layout and the
+analysis. The names are the defaults; all are remappable.
+"""
+
+JOINT = 'insertion'
+
+# the six control topics, by role
+TOPICS = {
+    'reference': '/master/reference',
+    'state': '/slave/joint_states',
+    'command': '/slave/pressure_command',
+    'force': '/slave/force',
+    'estimate': '/controller/disturbance_estimate',
+    'feedback': '/master/force_feedback',
+}
+DIAGNOSTICS = '/diagnostics'
+PARAMETER_EVENTS = '/parameter_events'
+CLOCK = '/clock'
+
+# every topic's type: a recorder subscribes from the start, without waiting for discovery
+# to report the type (that can take one ~3 s announcement period)
+TOPIC_TYPES = {
+    TOPICS['reference']: 'trajectory_msgs/msg/JointTrajectory',
+    TOPICS['state']: 'sensor_msgs/msg/JointState',
+    TOPICS['command']: 'sensor_msgs/msg/FluidPressure',
+    TOPICS['force']: 'geometry_msgs/msg/WrenchStamped',
+    TOPICS['estimate']: 'geometry_msgs/msg/WrenchStamped',
+    TOPICS['feedback']: 'geometry_msgs/msg/WrenchStamped',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    PARAMETER_EVENTS: 'rcl_interfaces/msg/ParameterEvent',
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+}
+
+# what a recorder takes by default: DESIGN 3 without /clock, plus the parameter changes
+RECORDED_TOPICS = tuple(TOPICS.values()) + (DIAGNOSTICS, PARAMETER_EVENTS)
