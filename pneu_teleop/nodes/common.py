@@ -14,7 +14,6 @@ sample (or, in lockstep, the one whose stamp they wait for), so no backlog adds 
 """
 
 import array
-import bisect
 import faulthandler
 import math
 import os
@@ -27,6 +26,9 @@ import numpy as np
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.errors import ConfigError
+# re-exported: the nodes import these from here
+from pneu_teleop.core.sample_grid import (  # noqa: F401
+    due_sample, finite, sample_index, StampedBuffer)
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
 import rclpy
@@ -155,16 +157,6 @@ def set_stamp(header, nanoseconds):
     :param nanoseconds: the time
     """
     header.stamp.sec, header.stamp.nanosec = divmod(int(nanoseconds), 1_000_000_000)
-
-
-def finite(*values):
-    """
-    Tell whether every value is a finite number.
-
-    :param values: floats
-    :returns: True when all are finite
-    """
-    return all(map(math.isfinite, values))
 
 
 class Histogram:
@@ -626,81 +618,3 @@ def run_nodes(factories, args=None):
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
     return code
-
-
-def due_sample(elapsed_ns, period_ns):
-    """
-    Return the sample a real-time tick serves.
-
-    A steady timer wakes a few microseconds early or late, and a loaded machine may delay
-    it further. A tick up to T/4 early still serves its own sample, and a tick up to 3 T / 4
-    late too (it publishes that sample late rather than skip it); only a tick later than
-    that finds the next sample due, and the loop catches up (``ticks_skipped``).
-
-    :param elapsed_ns: steady time since sample 0 (ns)
-    :param period_ns: T (ns)
-    :returns: k
-    """
-    return (elapsed_ns + period_ns // 4) // period_ns
-
-
-def sample_index(nanoseconds, period_ns):
-    """
-    Return the sample index of a stamp on the sample grid.
-
-    :param nanoseconds: the stamp
-    :param period_ns: T in nanoseconds
-    :returns: k
-    """
-    return (nanoseconds + period_ns // 2) // period_ns
-
-
-class StampedBuffer:
-    """
-    The last few messages by stamp: the one for a given stamp, or the newest.
-
-    :param capacity: how many to keep
-    """
-
-    def __init__(self, capacity=64):
-        self.capacity = capacity
-        self._stamps = []
-        self._items = {}
-
-    def put(self, nanoseconds, item):
-        """
-        Store an item under its stamp.
-
-        :param nanoseconds: the stamp
-        :param item: anything
-        """
-        if nanoseconds not in self._items:
-            bisect.insort(self._stamps, nanoseconds)
-        self._items[nanoseconds] = item
-        while len(self._stamps) > self.capacity:
-            del self._items[self._stamps.pop(0)]
-
-    def get(self, nanoseconds):
-        """
-        Return the item stored under a stamp, or ``None``.
-
-        :param nanoseconds: the stamp
-        :returns: the item
-        """
-        return self._items.get(nanoseconds)
-
-    def newest(self):
-        """
-        Return (stamp, item) of the newest item, or ``None``.
-
-        :returns: the pair
-        """
-        if not self._stamps:
-            return None
-        stamp = self._stamps[-1]
-        return stamp, self._items[stamp]
-
-    def clear(self):
-        """Forget everything."""
-        self._stamps.clear()
-        self._items.clear()
