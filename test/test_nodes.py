@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from types import SimpleNamespace
 
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core.errors import ConfigError
@@ -24,9 +25,13 @@ from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _waiting import wait_until  # noqa: E402, I100
 
 pytestmark = pytest.mark.ros
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -73,6 +78,21 @@ def reference(k, points=21, x1=0.01):
     message.points = [JointTrajectoryPoint(positions=[x1], velocities=[0.0],
                                            accelerations=[0.0]) for _ in range(points)]
     return message
+
+
+def feed(node, *messages):
+    """Hand messages to the controller's production callbacks, serialized as DDS delivers."""
+    for message in messages:
+        data = serialize_message(message)
+        if isinstance(message, JointTrajectory):
+            node.on_reference_bytes(data)
+        else:
+            node.on_state_bytes(data)
+
+
+def make_stale(node):
+    """Age the last state by a second on the supervisor's clock (the watchdog's view)."""
+    node.supervisor.last_state_time -= 1.0
 
 
 def test_parameters_are_declared_from_the_table(context):
@@ -150,9 +170,8 @@ def test_controller_answers_a_state_with_the_paired_window(context):
     node = ControllerNode(context=context, parameter_overrides=overrides(
         mode='baseline', delay_steps=0, known_disturbance=0.0))
     try:
-        node.on_reference(reference(0, points=1))
-        node.on_state(state(0))
-        stamp, command, _ = node.last_answer
+        feed(node, reference(0, points=1), state(0))
+        stamp, command, _ = node.supervisor.last_answer
         # Eq. 9 at rest with x1D = 10 mm: u = 40 * 25 * 0.01 = 10
         assert stamp == 0 and command == pytest.approx(10.0)
     finally:
@@ -165,20 +184,19 @@ def test_lockstep_controller_computes_each_sample_once(context):
     answers = []
     node._publish = lambda stamp, command, estimate: answers.append((stamp, command))
     try:
-        node.on_state(state(0))
-        node.on_state(state(0))     # the plant's re-send, before the window arrived
-        node.on_state(state(1))     # queued behind it
+        feed(node, state(0))
+        feed(node, state(0))        # the plant's re-send, before the window arrived
+        feed(node, state(1))        # queued behind it
         assert answers == []
-        node.on_reference(reference(0))
-        node.on_reference(reference(1))
+        feed(node, reference(0))
+        feed(node, reference(1))
         assert [stamp for stamp, _ in answers] == [0, T_NS]
-        node.on_state(state(0))     # a late re-send of an answered sample
-        assert len(answers) == 2 and node.counters['duplicate_states'] == 2
+        feed(node, state(0))        # a late re-send of an answered sample
+        assert len(answers) == 2 and node.supervisor.counters['duplicate_states'] == 2
         fresh = ControllerNode(context=context, parameter_overrides=overrides(lockstep=True))
         fresh._publish = lambda stamp, command, estimate: answers.append((stamp, command))
         for k in (0, 1):
-            fresh.on_reference(reference(k))
-            fresh.on_state(state(k))
+            feed(fresh, reference(k), state(k))
         assert answers[2:] == answers[:2]  # the same commands: nothing computed twice
         fresh.destroy_node()
     finally:
@@ -191,10 +209,9 @@ def test_lockstep_controller_computes_each_sample_once(context):
 def test_malformed_or_non_finite_states_are_dropped_and_counted(context, bad):
     node = ControllerNode(context=context)
     try:
-        node.on_reference(reference(1))
-        node.on_state(bad)
-        assert node.counters['rejected_inputs'] == 1
-        assert node.last_answer is None
+        feed(node, reference(1), bad)
+        assert node.diagnostic_values()['rejected_inputs'] == 1
+        assert node.supervisor.last_answer is None
     finally:
         node.destroy_node()
 
@@ -202,15 +219,15 @@ def test_malformed_or_non_finite_states_are_dropped_and_counted(context, bad):
 def test_malformed_references_are_dropped(context):
     node = ControllerNode(context=context)
     try:
-        node.on_reference(reference(0, points=0))
+        feed(node, reference(0, points=0))
         nan_window = reference(0)
         nan_window.points[3].positions = [math.nan]
-        node.on_reference(nan_window)
+        feed(node, nan_window)
         wrong = reference(0)
         wrong.joint_names = ['elbow']
-        node.on_reference(wrong)
-        assert node.counters['rejected_inputs'] == 3
-        assert node.references.newest() is None
+        feed(node, wrong)
+        assert node.diagnostic_values()['rejected_inputs'] == 3
+        assert node.supervisor.references.newest() is None
     finally:
         node.destroy_node()
 
@@ -220,9 +237,8 @@ def test_commands_stay_within_the_limits(context):
         pressure_min=-1.0, pressure_max=2.0))
     try:
         for k in range(30):
-            node.on_reference(reference(k, x1=0.05))
-            node.on_state(state(k))
-            assert -1.0 <= node.last_answer[1] <= 2.0
+            feed(node, reference(k, x1=0.05), state(k))
+            assert -1.0 <= node.supervisor.last_answer[1] <= 2.0
     finally:
         node.destroy_node()
 
@@ -231,40 +247,37 @@ def test_live_mode_switch_is_bumpless(context):
     node = ControllerNode(context=context, parameter_overrides=overrides(mode='baseline'))
     try:
         for k in range(50):
-            node.on_reference(reference(k))
-            node.on_state(state(k, x1=0.002))
-        before = node.last_answer[1]
+            feed(node, reference(k), state(k, x1=0.002))
+        before = node.supervisor.last_answer[1]
         assert node.set_parameters([Parameter('mode', value='adaptive')])[0].successful
-        node.on_reference(reference(50))
-        node.on_state(state(50, x1=0.002))
-        assert node.controller.config.mode == 'adaptive'
-        assert node.last_answer[1] == pytest.approx(before, abs=1e-9)
+        feed(node, reference(50), state(50, x1=0.002))
+        assert node.supervisor.controller.config.mode == 'adaptive'
+        assert node.supervisor.last_answer[1] == pytest.approx(before, abs=1e-9)
     finally:
         node.destroy_node()
 
 
 def test_stale_input_latches_a_fault_until_reset(context):
+    # timeouts long enough that the reset call, made right after fresh inputs, sees them fresh
+    # on a loaded machine, short enough that the fault comes soon
     node = ControllerNode(context=context, parameter_overrides=overrides(
-        state_timeout=0.02, reference_timeout=0.02, safe_mode='vent'))
+        state_timeout=0.2, reference_timeout=0.2, safe_mode='vent'))
     client = rclpy.create_node('reset_client', context=context)
     spinner = Spinner(context, node, client)
     try:
         reset = client.create_client(Trigger, '/controller/reset_fault')
-        node.on_reference(reference(0))
-        node.on_state(state(0))
-        assert node.last_answer[1] != 0.0
-        time.sleep(0.1)  # inputs go stale; the 200 Hz watchdog latches the fault
-        assert node.fault
+        feed(node, reference(0), state(0))
+        assert node.supervisor.last_answer[1] != 0.0
+        # the inputs go stale; the 200 Hz watchdog, spun in the background, latches the fault
+        wait_until(lambda: node.supervisor.fault, 10.0, 'the watchdog to latch the fault')
         refused = spinner.call(reset, Trigger.Request())
         assert not refused.success and 'not fresh' in refused.message
-        node.on_reference(reference(1))
-        node.on_state(state(1))
-        assert node.last_answer[1] == 0.0  # vent while the fault is latched
+        feed(node, reference(1), state(1))
+        assert node.supervisor.last_answer[1] == 0.0  # vent while the fault is latched
         accepted = spinner.call(reset, Trigger.Request())
-        assert accepted.success and not node.fault
-        node.on_reference(reference(2))
-        node.on_state(state(2))
-        assert node.last_answer[1] != 0.0
+        assert accepted.success and not node.supervisor.fault
+        feed(node, reference(2), state(2))
+        assert node.supervisor.last_answer[1] != 0.0
     finally:
         spinner.stop()
         client.destroy_node()
@@ -276,22 +289,48 @@ def test_a_window_older_than_the_state_by_the_timeout_is_never_used(context):
     node = ControllerNode(context=context, parameter_overrides=overrides(
         reference_timeout=0.05, state_timeout=10.0))
     try:
-        node.on_reference(reference(0))
-        node.on_state(state(30))  # 30 ms after the window: still fresh, aligned by stamp
-        assert not node.fault and node.last_answer[0] == 30 * T_NS
-        assert node.last_answer[1] != 0.0
-        node.on_state(state(51))  # 51 ms: too old by stamp; the state waits
-        assert node.last_answer[0] == 30 * T_NS and node.counters['stale_reference_waits'] == 1
-        node.on_reference(reference(52))  # a fresh window (a stall of the whole machine)
-        assert node.last_answer[0] == 51 * T_NS and node.last_answer[1] != 0.0
-        assert not node.fault
-        node.on_state(state(103))  # the master is gone: it waits, then the watchdog latches
-        node.last_reference_time -= 1.0
+        supervisor = node.supervisor
+        feed(node, reference(0), state(30))  # 30 ms after the window: fresh, aligned by stamp
+        assert not supervisor.fault and supervisor.last_answer[0] == 30 * T_NS
+        assert supervisor.last_answer[1] != 0.0
+        feed(node, state(51))  # 51 ms: too old by stamp; the state waits
+        assert supervisor.last_answer[0] == 30 * T_NS
+        assert supervisor.counters['stale_reference_waits'] == 1
+        feed(node, reference(52))  # a fresh window (a stall of the whole machine)
+        assert supervisor.last_answer[0] == 51 * T_NS and supervisor.last_answer[1] != 0.0
+        assert not supervisor.fault
+        feed(node, state(103))  # the master is gone: it waits, then the watchdog latches
+        published = []
+        node._publish = lambda stamp, command, estimate: published.append((stamp, command))
+        supervisor.last_reference_time -= 1.0
         node.on_watchdog()
-        assert not node.fault  # stale on one check: it may be this process that stalled
-        node.on_watchdog()
-        assert node.fault.startswith('reference stale')
-        assert node.last_answer == (103 * T_NS, 0.0, node.controller.estimate)
+        # stale on one check: it may be this process that stalled; seen, nothing done yet
+        assert supervisor.stale_seen and not supervisor.fault
+        assert supervisor.counters['stale_events'] == 0 and published == []
+        node.on_watchdog()  # stale on the next check too: latched
+        assert supervisor.fault.startswith('reference stale')
+        assert supervisor.counters['stale_events'] == 1
+        assert supervisor.last_answer == (103 * T_NS, 0.0, supervisor.controller.estimate)
+        # the safe command at once (at the last answered stamp), then the waiting state's
+        assert published == [(51 * T_NS, 0.0), (103 * T_NS, 0.0)]
+    finally:
+        node.destroy_node()
+
+
+def test_a_latched_fault_is_logged_once_at_error_and_is_no_loop_sample(context):
+    node = ControllerNode(context=context)
+    errors = []
+    logger = node.get_logger()
+    node.get_logger = lambda: SimpleNamespace(error=errors.append, info=logger.info,
+                                              warning=logger.warning)
+    try:
+        feed(node, reference(0), state(0))
+        make_stale(node)
+        for _ in range(5):  # latched on the second check, then the safe command repeats
+            node.on_watchdog()
+        assert len(errors) == 1 and errors[0].startswith('fault latched: state stale for ')
+        assert errors[0].endswith('; commanding vent until ~/reset_fault')
+        assert node.loop.count == 1  # the answered state; not the safe commands
     finally:
         node.destroy_node()
 
@@ -299,11 +338,14 @@ def test_a_window_older_than_the_state_by_the_timeout_is_never_used(context):
 def test_hold_mode_keeps_the_last_valid_command(context):
     node = ControllerNode(context=context, parameter_overrides=overrides(safe_mode='hold'))
     try:
-        node.on_reference(reference(0))
-        node.on_state(state(0))
-        last = node.last_answer[1]
-        node.latch_fault('test')
-        assert node.safe_command() == last
+        feed(node, reference(0), state(0))
+        last = node.supervisor.last_answer[1]
+        assert last != 0.0  # hold is told apart from vent
+        make_stale(node)
+        node.on_watchdog()
+        node.on_watchdog()
+        assert node.supervisor.fault
+        assert node.supervisor.safe_command() == last
     finally:
         node.destroy_node()
 
@@ -386,14 +428,16 @@ def test_start_up_without_reference_is_safe_but_not_a_fault(context):
     node = ControllerNode(context=context, parameter_overrides=overrides(
         state_timeout=0.02, reference_timeout=0.02))
     try:
-        node.on_state(state(0))
-        assert node.last_answer[1] == 0.0  # vent while no reference has ever arrived
-        time.sleep(0.05)
+        feed(node, state(0))
+        assert node.supervisor.last_answer[1] == 0.0  # vent while no reference ever arrived
+        make_stale(node)
+        # two checks in a row: what would latch a stale input, were start-up a fault
         node.on_watchdog()
-        assert not node.fault and node.counters['waiting_for_reference'] == 1
-        node.on_reference(reference(1))
-        node.on_state(state(1))
-        assert node.last_answer[1] != 0.0  # running
+        node.on_watchdog()
+        assert not node.supervisor.fault
+        assert node.supervisor.counters['waiting_for_reference'] == 1
+        feed(node, reference(1), state(1))
+        assert node.supervisor.last_answer[1] != 0.0  # running
     finally:
         node.destroy_node()
 
