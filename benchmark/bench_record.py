@@ -34,7 +34,7 @@ from pneu_teleop.bag.recover import recover  # noqa: E402
 from pneu_teleop.bag.writer import BagWriter  # noqa: E402
 from pneu_teleop.core.config import load_scenario  # noqa: E402
 from pneu_teleop.graph_run import run_graph, start_process, stop_processes  # noqa: E402
-from pneu_teleop.nodes.common import TOPICS  # noqa: E402
+from pneu_teleop.interface.topics import TOPICS  # noqa: E402
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec  # noqa
 from _waiting import log_says, wait_until  # noqa: E402, I100
 

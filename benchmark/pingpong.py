@@ -16,8 +16,10 @@ import signal
 import sys
 import time
 
-from pneu_teleop.nodes.common import (
-    apply_realtime_priority, CONTROL_QOS, LoopStats, PUBLISH_QOS, set_stamp, stamp_ns)
+from pneu_teleop.core.loop_stats import LoopStats
+from pneu_teleop.interface.stamps import set_stamp, stamp_ns
+from pneu_teleop.nodes.lifecycle import apply_realtime_priority
+from pneu_teleop.nodes.qos import CONTROL_QOS, PUBLISH_QOS
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor

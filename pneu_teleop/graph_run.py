@@ -25,8 +25,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core.config import parameter_file_text
 from pneu_teleop.core.parameters import NODES
+from pneu_teleop.interface.stamps import to_ns
+from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
-from pneu_teleop.nodes.common import record_qos, TOPICS
+from pneu_teleop.nodes.qos import record_qos
 from pneu_teleop.runs import (  # noqa: F401 GraphRun re-exported
     assemble, GraphRun, RunSamples, take_diagnostics)
 import rclpy
@@ -292,7 +294,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         own_start = time.process_time()
         wall_start = time.monotonic()
         if lockstep:
-            period_ns = round(scenario.sample_period * 1e9)
+            period_ns = to_ns(scenario.sample_period)
 
             def finished():
                 if progress is not None:

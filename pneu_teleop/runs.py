@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pneu_teleop.core.metrics import compute_metrics
 from pneu_teleop.core.simulation import Trajectories
+from pneu_teleop.interface.stamps import to_ns
 
 
 @dataclass
@@ -85,7 +86,7 @@ def sample_stamps(scenario, samples, lockstep, duration=None):
     :param duration: seconds to score (default: the scenario's duration)
     :returns: (stamps, origin): the sorted stamps (ns) and the stamp of t = 0
     """
-    period_ns = round(scenario.sample_period * 1e9)
+    period_ns = to_ns(scenario.sample_period)
     duration = scenario.reference.duration if duration is None else duration
     count = round(duration / scenario.sample_period)
     if lockstep:
@@ -93,7 +94,7 @@ def sample_stamps(scenario, samples, lockstep, duration=None):
     if not samples.states:
         return [], 0
     first = min(samples.states)
-    stamps = sorted(s for s in samples.states if s - first < round(duration * 1e9))
+    stamps = sorted(s for s in samples.states if s - first < to_ns(duration))
     origin = min(r[0] for r in samples.references) if samples.references else first
     return stamps, origin
 
@@ -108,7 +109,7 @@ def assemble(scenario, samples, lockstep, duration=None):
     :param duration: seconds to score (default: the scenario's duration)
     :returns: a :class:`GraphRun` (``timing`` empty: the caller adds it)
     """
-    period_ns = round(scenario.sample_period * 1e9)
+    period_ns = to_ns(scenario.sample_period)
     stamps, origin = sample_stamps(scenario, samples, lockstep, duration)
     time_axis = (np.array(stamps, dtype=np.int64) - origin) * 1e-9
     if lockstep:

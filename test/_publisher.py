@@ -11,7 +11,7 @@ import sys
 
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.interface.wire import PressureCodec, WrenchCodec
-from pneu_teleop.nodes.common import PUBLISH_QOS
+from pneu_teleop.nodes.qos import PUBLISH_QOS
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor

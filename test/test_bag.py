@@ -221,7 +221,7 @@ def _recorder(context, tmp_path, **values):
 
 @pytest.mark.ros
 def test_recorder_keeps_every_published_byte_with_sequence_numbers(context, tmp_path):
-    from pneu_teleop.nodes.common import PUBLISH_QOS
+    from pneu_teleop.nodes.qos import PUBLISH_QOS
     from pneu_teleop.interface.wire import message_class
     from rclpy.experimental import EventsExecutor
     recorder = _recorder(context, tmp_path)

@@ -15,7 +15,8 @@ from types import SimpleNamespace
 
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core.errors import ConfigError
-from pneu_teleop.nodes.common import set_stamp, TOPICS
+from pneu_teleop.interface.stamps import set_stamp
+from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.nodes.controller import ControllerNode
 from pneu_teleop.nodes.force_reflector import ForceReflectorNode
 from pneu_teleop.nodes.plant_simulator import PlantSimulatorNode
@@ -444,7 +445,7 @@ def test_start_up_without_reference_is_safe_but_not_a_fault(context):
 
 def test_loop_statistics_are_exact_to_half_a_microsecond_and_slide():
     import random
-    from pneu_teleop.nodes.common import LoopStats
+    from pneu_teleop.core.loop_stats import LoopStats
     rng = random.Random(3)
     stats = LoopStats(0.001, window=1000)
     periods = [0.001 + rng.gauss(0.0, 5e-5) + (0.003 if i % 250 == 0 else 0.0)

@@ -25,6 +25,7 @@ from pneu_teleop.bag import format as F
 from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core.config import load_scenario, parse_parameter_text
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.interface.stamps import to_ns
 from pneu_teleop.interface.topics import DIAGNOSTICS, PARAMETER_EVENTS, TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.runs import assemble, RunSamples, take_diagnostics
@@ -75,7 +76,7 @@ def read_run(path):
     scenario = scenario_of(bag)
     mode = bag.run.get('mode') or ('lockstep' if scenario.values['controller']['lockstep']
                                    else 'realtime')
-    period_ns = round(scenario.sample_period * 1e9)
+    period_ns = to_ns(scenario.sample_period)
     samples = RunSamples()
     run = BagRun(bag, scenario, mode, samples)
     state, pressure, wrench = StateCodec(), PressureCodec(), WrenchCodec()
@@ -247,7 +248,7 @@ def timing_figures(bag_run, scenario):
     :param scenario: the scenario (its sample period)
     :returns: {'topics': {name: figures}, 'state_to_command_ms': percentiles}
     """
-    period_ns = round(scenario.sample_period * 1e9)
+    period_ns = to_ns(scenario.sample_period)
     state_stamps = [r[0] for r in bag_run.receipts.get('state', [])]
     origin = min(state_stamps) if state_stamps else 0
     topics = {}

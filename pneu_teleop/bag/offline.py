@@ -19,6 +19,7 @@ from pneu_teleop.bag.writer import BagWriter
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.interface import qos
+from pneu_teleop.interface.stamps import to_ns
 from pneu_teleop.interface.topics import TOPIC_TYPES, TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 
@@ -39,7 +40,7 @@ def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
     :raises BagExistsError: when ``bag_dir`` exists
     """
     scenario, runs = result.scenario, result.trajectories
-    period_ns = round(scenario.sample_period * 1e9)
+    period_ns = to_ns(scenario.sample_period)
     preview = scenario.reference.preview_steps
     reference = Reference(scenario.reference)
     window_codec = WindowCodec(preview + 1, period_ns)

@@ -14,6 +14,7 @@ import importlib
 import struct
 
 
+from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.topics import JOINT
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
@@ -85,7 +86,7 @@ class WindowCodec:
         self.struct = _window_struct(points)
         self._structs = {points: self.struct}
         self._name = JOINT.encode() + b'\0'
-        self._offsets = [divmod(i * period_ns, 1_000_000_000) for i in range(points)]
+        self._offsets = [divmod(i * period_ns, NS_PER_S) for i in range(points)]
         self._values = [0] * (8 + 9 * points)
 
     def encode(self, stamp_ns, x1, x2, x3):
@@ -98,7 +99,7 @@ class WindowCodec:
         :param x3: x3D per point
         :returns: the CDR bytes, publishable as a serialized ``JointTrajectory``
         """
-        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
         values = self._values
         values[0:8] = (sec, nanosec, 1, b'\0', 1, len(self._name), self._name, self.points)
         index = 8
@@ -136,7 +137,7 @@ class WindowCodec:
         if fields[2] == 1 and fields[4] == 1 and fields[6] == self._name and \
                 _all(fields[8::9], 1) and _all(fields[10::9], 1) and \
                 _all(fields[12::9], 1) and _all(fields[14::9], 0):
-            return (fields[0] * 1_000_000_000 + fields[1],
+            return (fields[0] * NS_PER_S + fields[1],
                     fields[9::9], fields[11::9], fields[13::9])
         return None
 
@@ -197,7 +198,7 @@ def window_from_message(message):
         x2.append(point.velocities[0] if len(point.velocities) else 0.0)
         x3.append(point.accelerations[0] if len(point.accelerations) else 0.0)
     stamp = message.header.stamp
-    return stamp.sec * 1_000_000_000 + stamp.nanosec, x1, x2, x3
+    return stamp.sec * NS_PER_S + stamp.nanosec, x1, x2, x3
 
 
 def _header(layout):
@@ -234,7 +235,7 @@ class _FixedCodec:
         :param doubles: the message's values, in layout order
         :returns: the CDR bytes, publishable as a serialized message of :attr:`TYPE_NAME`
         """
-        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
         values = self._template
         values[0], values[1] = sec, nanosec
         for index, (position, value) in enumerate(zip(self._doubles, doubles)):
@@ -254,14 +255,14 @@ class _FixedCodec:
         if len(data) >= self.size and data[:4] == _ENCAPSULATION:
             fields = self.struct.unpack_from(data, 4)
             if all(fields[i] == value for i, value in self._constants.items()):
-                return (fields[0] * 1_000_000_000 + fields[1],) + \
+                return (fields[0] * NS_PER_S + fields[1],) + \
                     tuple(fields[i] for i in self._doubles)
         message = deserialize(data, self.TYPE_NAME)
         doubles = None if message is None else self._from_message(message)
         if doubles is None:
             return None
         stamp = message.header.stamp
-        return (stamp.sec * 1_000_000_000 + stamp.nanosec,) + tuple(doubles)
+        return (stamp.sec * NS_PER_S + stamp.nanosec,) + tuple(doubles)
 
 
 class StateCodec(_FixedCodec):

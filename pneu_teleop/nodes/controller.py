@@ -22,11 +22,14 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import controller_config
+from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.supervisor import (
     LATCHED, LOOP_REASONS, Supervisor, SupervisorSettings, WATCHDOG_PERIOD)
+from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
-from pneu_teleop.nodes.common import (
-    input_qos, LoopStats, publish_qos, run_nodes, TeleopNode, TOPICS)
+from pneu_teleop.nodes.lifecycle import run_nodes
+from pneu_teleop.nodes.qos import input_qos, publish_qos
+from pneu_teleop.nodes.teleop_node import TeleopNode
 from sensor_msgs.msg import FluidPressure, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory

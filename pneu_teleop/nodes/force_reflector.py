@@ -15,10 +15,15 @@ and counted. On shutdown it publishes zero force.
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reflector_config
+from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.reflector import ForceReflector
+from pneu_teleop.core.sample_grid import finite
+from pneu_teleop.interface.stamps import stamp_ns
+from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import WrenchCodec
-from pneu_teleop.nodes.common import (
-    finite, input_qos, LoopStats, publish_qos, run_nodes, stamp_ns, TeleopNode, TOPICS)
+from pneu_teleop.nodes.lifecycle import run_nodes
+from pneu_teleop.nodes.qos import input_qos, publish_qos
+from pneu_teleop.nodes.teleop_node import TeleopNode
 
 WATCHDOG_PERIOD = 0.01
 

@@ -7,9 +7,9 @@ one process, no inter-process copies, which is faster on a small machine. Each n
 own section of the file, exactly as under ``ros2 run``.
 """
 
-from pneu_teleop.nodes.common import run_nodes
 from pneu_teleop.nodes.controller import ControllerNode
 from pneu_teleop.nodes.force_reflector import ForceReflectorNode
+from pneu_teleop.nodes.lifecycle import run_nodes
 from pneu_teleop.nodes.master_reference import MasterReferenceNode
 from pneu_teleop.nodes.plant_simulator import PlantSimulatorNode
 

@@ -26,12 +26,15 @@ device mode it is forwarded to ``device_force_topic``.
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import reference_config
+from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
+from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
+from pneu_teleop.interface.topics import JOINT, TOPICS
 from pneu_teleop.interface.wire import StateCodec, WindowCodec, WrenchCodec
-from pneu_teleop.nodes.common import (
-    CONTROL_QOS, due_sample, finite, input_qos, JOINT, LoopStats, PUBLISH_QOS, publish_qos,
-    run_nodes, sample_index, TeleopNode, TOPICS)
+from pneu_teleop.nodes.lifecycle import run_nodes
+from pneu_teleop.nodes.qos import CONTROL_QOS, input_qos, PUBLISH_QOS, publish_qos
+from pneu_teleop.nodes.teleop_node import TeleopNode
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 

@@ -31,12 +31,15 @@ plant.
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import plant_config
+from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.plant import DelayLine, Plant
+from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
+from pneu_teleop.interface.stamps import NS_PER_S, stamp_ns
+from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WrenchCodec
-from pneu_teleop.nodes.common import (
-    due_sample, finite, input_qos, LoopStats, publish_qos, run_nodes, sample_index, stamp_ns,
-    TeleopNode,
-    TOPICS)
+from pneu_teleop.nodes.lifecycle import run_nodes
+from pneu_teleop.nodes.qos import input_qos, publish_qos
+from pneu_teleop.nodes.teleop_node import TeleopNode
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
 
@@ -180,7 +183,7 @@ class PlantSimulatorNode(TeleopNode):
 
     def _publish_clock(self):
         message = ClockMessage()
-        message.clock.sec, message.clock.nanosec = divmod(self._stamp(self.k), 1_000_000_000)
+        message.clock.sec, message.clock.nanosec = divmod(self._stamp(self.k), NS_PER_S)
         self.clock_pub.publish(message)
 
     def on_lockstep_watchdog(self):

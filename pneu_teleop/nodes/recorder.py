@@ -41,7 +41,9 @@ from pneu_teleop.core.config import recorder_config
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.interface.topics import TOPIC_TYPES
 from pneu_teleop.interface.wire import message_class
-from pneu_teleop.nodes.common import record_qos, run_nodes, TeleopNode
+from pneu_teleop.nodes.lifecycle import run_nodes
+from pneu_teleop.nodes.qos import record_qos
+from pneu_teleop.nodes.teleop_node import TeleopNode
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.type_support import check_is_valid_msg_type

@@ -19,8 +19,11 @@ from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import replay_config
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.wire import message_class
-from pneu_teleop.nodes.common import LOCKSTEP_QOS, run_nodes, TeleopNode
+from pneu_teleop.nodes.lifecycle import run_nodes
+from pneu_teleop.nodes.qos import LOCKSTEP_QOS
+from pneu_teleop.nodes.teleop_node import TeleopNode
 from rosgraph_msgs.msg import Clock
 
 TICK = 0.001
@@ -128,7 +131,7 @@ class ReplayNode(TeleopNode):
         if self.bag_time is None:
             return
         message = Clock()
-        message.clock.sec, message.clock.nanosec = divmod(self.bag_time, 1_000_000_000)
+        message.clock.sec, message.clock.nanosec = divmod(self.bag_time, NS_PER_S)
         self.clock_pub.publish(message)
 
     def diagnostic_values(self):

@@ -1,0 +1,115 @@
+"""
+The Jazzy node life cycle of a pneu_teleop process.
+
+Init, executor and priority, spin, the safe outputs on the way out, a bounded teardown.
+"""
+
+import faulthandler
+import os
+import signal
+import sys
+
+from pneu_teleop.core.errors import ConfigError
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
+    SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+# seconds a node's teardown may take after its safe output is published
+TEARDOWN_LIMIT = 3.0
+
+
+def make_executor(kind, context=None):
+    """
+    Create the process's executor.
+
+    :param kind: ``events``, ``single_threaded`` or ``multi_threaded``
+    :param context: the rclpy context
+    :returns: the executor
+    """
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'multi_threaded':
+        return MultiThreadedExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def apply_realtime_priority(priority, logger):
+    """
+    Put the process under SCHED_FIFO at a priority, before the executor starts its threads.
+
+    :param priority: 1-99, or 0 to leave scheduling alone
+    :param logger: where to warn when it is not permitted
+    :returns: True when applied
+    """
+    if priority <= 0:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as error:
+        logger.warning(f'realtime_priority {priority}: not permitted ({error.strerror}); '
+                       f'running with normal scheduling')
+        return False
+    logger.info(f'running under SCHED_FIFO priority {priority}')
+    return True
+
+
+def run_nodes(factories, args=None):
+    """
+    Run nodes in this process with one executor: the Jazzy life cycle.
+
+    ``rclpy.init``, create, spin; SIGINT or SIGTERM (or an external shutdown) ends the spin;
+    then each node's :meth:`TeleopNode.on_shutdown` publishes its safe output, the nodes are
+    destroyed and ``rclpy.try_shutdown`` runs. rclpy's own signal handlers are not installed,
+    so the context is still valid for that last publication; the signals complete a future
+    the executor spins on (an exception raised inside a callback of the EventsExecutor would
+    not unwind cleanly).
+
+    :param factories: callables that create the nodes (each given no arguments)
+    :param args: command-line arguments (``--ros-args ...``); default ``sys.argv``
+    :returns: the exit code (1 when a node's parameters are invalid)
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = Future()
+
+    def request_stop(signum, frame):
+        if not stop.done():
+            stop.set_result(signum)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    nodes = []
+    executor = None
+    code = 0
+    try:
+        for factory in factories:
+            nodes.append(factory())
+            nodes[-1].stop_request = stop  # a node that is done (replay) completes it
+        first = nodes[0]
+        apply_realtime_priority(first.values['realtime_priority'], first.get_logger())
+        executor = make_executor(first.values['executor'])
+        for node in nodes:
+            executor.add_node(node)
+        while not stop.done():
+            # with no timeout, this rclpy's EventsExecutor blocks and runs no callback
+            executor.spin_until_future_complete(stop, timeout_sec=1.0)
+    except ConfigError as error:
+        sys.stderr.write(f'pneu_teleop: error: {error}\n')
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        # the safe outputs first; then a bounded teardown: should rclpy hang while tearing
+        # down (seen once under heavy load), dump every thread's stack to the log and exit
+        for node in nodes:
+            node.on_shutdown()
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT, exit=True)
+        for node in nodes:
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
+    return code

@@ -1,0 +1,231 @@
+"""
+The base of every pneu_teleop node.
+
+Parameters from the table, validated at start-up and at every set, applied between cycles,
+and the node's figures on ``/diagnostics``.
+
+Nodes only convert messages and call :mod:`pneu_teleop.core`; nothing numerical lives here.
+"""
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pneu_teleop.core import parameters as P
+from pneu_teleop.core.config import resolve_values
+from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.interface.stamps import to_ns
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import (
+    InvalidParameterTypeException, InvalidParameterValueException,
+    ParameterUninitializedException)
+from rclpy.node import Node
+
+_KINDS = {
+    P.DOUBLE: ParameterType.PARAMETER_DOUBLE,
+    P.INTEGER: ParameterType.PARAMETER_INTEGER,
+    P.BOOL: ParameterType.PARAMETER_BOOL,
+    P.STRING: ParameterType.PARAMETER_STRING,
+    P.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    P.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
+}
+
+
+def descriptor(spec):
+    """
+    Build the ROS parameter descriptor of a table entry.
+
+    :param spec: a :class:`~pneu_teleop.core.parameters.ParamSpec`
+    :returns: the :class:`rcl_interfaces.msg.ParameterDescriptor`
+    """
+    unit = f' [{spec.unit}]' if spec.unit else ''
+    rule = spec.range_text()
+    result = ParameterDescriptor(
+        name=spec.name, type=_KINDS[spec.kind], description=spec.description + unit,
+        additional_constraints=rule, read_only=spec.read_only,
+        # an empty list would be typed BYTE_ARRAY; the callback enforces the element type
+        dynamic_typing=spec.kind in (P.DOUBLE_ARRAY, P.STRING_ARRAY))
+    if spec.kind == P.DOUBLE and not (math.isinf(spec.low) and math.isinf(spec.high)):
+        result.floating_point_range = [
+            FloatingPointRange(from_value=spec.low, to_value=spec.high, step=0.0)]
+    elif spec.kind == P.INTEGER and not (math.isinf(spec.low) and math.isinf(spec.high)):
+        result.integer_range = [IntegerRange(
+            from_value=int(spec.low) if math.isfinite(spec.low) else -2 ** 63,
+            to_value=int(spec.high) if math.isfinite(spec.high) else 2 ** 63 - 1, step=1)]
+    return result
+
+
+class TeleopNode(Node):
+    """
+    A node whose parameters come from the table, validated at start-up and at every set.
+
+    Subclasses set :attr:`NODE` and :attr:`BUILDER` (the core function that turns resolved
+    values into the node's configuration, raising :class:`ConfigError`), and implement
+    :meth:`apply` (take a new configuration, between cycles).
+
+    :param kwargs: passed to :class:`rclpy.node.Node` (context, parameter_overrides, ...)
+    """
+
+    NODE = ''
+    BUILDER = None
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE, **kwargs)
+        self.specs = P.node_specs(self.NODE)
+        self._declare()
+        self.values = self._read_values()
+        self.config = self.build(self.values)
+        self.period = self.values['sample_period']
+        self.period_ns = to_ns(self.period)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.counters = {'rejected_inputs': 0, 'stale_events': 0}
+        self.stop_request = None  # a Future that ends the process's spin, set by run_nodes
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._accepted)
+        self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
+
+    # parameters -----------------------------------------------------------------------
+    def _declare(self):
+        ordered = sorted(self.specs.values(), key=lambda spec: bool(spec.default_from))
+        for spec in ordered:
+            default = spec.default
+            if spec.default_from:
+                default = self.get_parameter(spec.default_from).value
+            try:
+                self.declare_parameter(spec.name, default, descriptor(spec))
+            except (InvalidParameterTypeException, InvalidParameterValueException) as error:
+                raise ConfigError(f'{self.NODE}.{spec.name}: {_one_line(error)}') from None
+
+    def _read_values(self):
+        given = {}
+        for name in self.specs:
+            try:
+                given[name] = self.get_parameter(name).value
+            except ParameterUninitializedException:
+                given[name] = []
+        return self._resolve(given)
+
+    def _resolve(self, given):
+        values = resolve_values({self.NODE: given}, 'parameters')[self.NODE]
+        return values
+
+    def _validate(self, parameters):
+        changes = {}
+        for parameter in parameters:
+            spec = self.specs.get(parameter.name)
+            if spec is None:
+                continue  # not ours (use_sim_time, qos overrides, ...): never rejected here
+            value = parameter.value
+            if spec.kind == P.DOUBLE_ARRAY and isinstance(value, (list, tuple)):
+                value = list(value)
+            try:
+                changes[parameter.name] = spec.check(value)
+            except ConfigError as error:
+                return SetParametersResult(successful=False, reason=f'{parameter.name}: {error}')
+        if changes:
+            candidate = dict(self.values)
+            candidate.update(changes)
+            try:
+                self.build(candidate)
+            except ConfigError as error:
+                return SetParametersResult(successful=False, reason=_strip_source(str(error)))
+        return SetParametersResult(successful=True)
+
+    def _accepted(self, parameters):
+        changes = {p.name: p.value for p in parameters if p.name in self.specs}
+        if not changes:
+            return
+        for name, value in changes.items():
+            if self.specs[name].kind == P.DOUBLE_ARRAY:
+                changes[name] = [float(v) for v in value]
+        self.values = {**self.values, **changes}
+        self.config = self.build(self.values)
+        self.apply(self.config)
+        self.get_logger().info(
+            'parameters changed: ' + ', '.join(f'{k}={v!r}' for k, v in changes.items()))
+
+    def decode(self, codec, data):
+        """
+        Decode a serialized input; one that cannot be read is dropped and counted.
+
+        :param codec: a codec of :mod:`pneu_teleop.interface.wire`
+        :param data: the CDR bytes
+        :returns: the decoded tuple, or ``None``
+        """
+        decoded = codec.decode(data)
+        if decoded is None:
+            self.counters['rejected_inputs'] += 1
+        return decoded
+
+    def build(self, values):
+        """
+        Turn resolved values into the node's configuration, with :attr:`BUILDER`.
+
+        :param values: {name: value}
+        :returns: the configuration
+        :raises ConfigError: when a rule is broken
+        """
+        return type(self).BUILDER(values, 'parameters')
+
+    def apply(self, config):
+        """
+        Take a new configuration; called after a successful parameter set.
+
+        :param config: as from :meth:`build`
+        """
+
+    # diagnostics ----------------------------------------------------------------------
+    def diagnostic_values(self):
+        """
+        Return the figures to publish on /diagnostics (subclasses extend).
+
+        :returns: a dict of name -> value
+        """
+        return dict(self.counters)
+
+    def diagnostic_level(self):
+        """
+        Return the diagnostic level and message.
+
+        :returns: (level byte, message)
+        """
+        return DiagnosticStatus.OK, 'running'
+
+    def _publish_diagnostics(self):
+        level, message = self.diagnostic_level()
+        status = DiagnosticStatus(level=level, name=f'pneu_teleop/{self.get_name()}',
+                                  message=message, hardware_id='pneu_teleop')
+        status.values = [KeyValue(key=key, value=_format(value))
+                         for key, value in self.diagnostic_values().items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics.publish(array)
+
+    def monotonic(self):
+        """
+        Return the steady clock in seconds.
+
+        :returns: seconds
+        """
+        return time.monotonic()
+
+    def on_shutdown(self):
+        """Publish whatever leaves the actuator safe (subclasses that command pressure)."""
+
+
+def _format(value):
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)
+
+
+def _one_line(error):
+    return ' '.join(str(error).split())
+
+
+def _strip_source(message):
+    prefix = 'parameters: '
+    return message[len(prefix):] if message.startswith(prefix) else message
