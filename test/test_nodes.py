@@ -354,9 +354,10 @@ def test_hold_mode_keeps_the_last_valid_command(context):
 def test_plant_drops_non_finite_commands(context):
     node = PlantSimulatorNode(context=context)
     try:
-        message = FluidPressure(fluid_pressure=math.nan)
-        node.on_command(message)
+        node.on_command_bytes(serialize_message(FluidPressure(fluid_pressure=math.nan)))
         assert node.counters['rejected_inputs'] == 1
+        node.on_command_bytes(b'\x00\x01\x00\x00garbage')  # not a FluidPressure
+        assert node.counters['rejected_inputs'] == 2
     finally:
         node.destroy_node()
 
@@ -369,10 +370,10 @@ def test_reflector_scales_limits_and_fades(context):
         sample = WrenchStamped()
         sample.wrench.force.x = 3.0
         for _ in range(50):
-            node.on_sensor(sample)
+            node.on_input_bytes(serialize_message(sample))
         assert node.reflector.output == pytest.approx(1.0)  # 2 * 3 N, saturated at 1 N
         sample.wrench.force.x = math.nan
-        node.on_sensor(sample)
+        node.on_input_bytes(serialize_message(sample))
         assert node.counters['rejected_inputs'] == 1
         node.last_input_time -= 1.0  # stale
         for _ in range(200):
@@ -419,7 +420,7 @@ def test_device_mode_publishes_one_point_and_forwards_feedback(context):
         assert node.message.points[0].positions[0] == pytest.approx(2e-5)
         feedback = WrenchStamped()
         feedback.wrench.force.x = 1.5
-        node.on_feedback(feedback)
+        node.on_feedback_bytes(serialize_message(feedback))
         assert node.feedback == 1.5 and node.counters['feedback_messages'] == 1
     finally:
         node.destroy_node()

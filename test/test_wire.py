@@ -67,3 +67,34 @@ def test_state_with_other_joints_and_non_finite_values_pass_through_for_checking
     assert decoded[1] == 2.0 and math.isnan(decoded[2])  # the node rejects the nan
     assert StateCodec().decode(serialize_message(JointState(name=['other'], position=[1.0],
                                                             velocity=[0.0]))) is None
+
+
+def test_the_standard_layouts_never_take_the_slow_path(monkeypatch):
+    from pneu_teleop.interface import wire
+
+    def slow_path(data, type_name):
+        raise AssertionError(f'{type_name} decoded by rclpy')
+    monkeypatch.setattr(wire, 'deserialize', slow_path)
+    for points in (1, 2, 21, 1001):
+        x1 = [0.5 * i for i in range(points)]
+        decoded = WindowCodec(3, T_NS).decode(WindowCodec(points, T_NS).encode(7, x1, x1, x1))
+        assert decoded[0] == 7 and list(decoded[1]) == x1
+    assert StateCodec().decode(StateCodec().encode(9, 1.0, 2.0, 3.0)) == (9, 1.0, 2.0, 3.0)
+    assert PressureCodec().decode(PressureCodec().encode(9, 4.0, 0.0)) == (9, 4.0, 0.0)
+    assert WrenchCodec().decode(WrenchCodec().encode(9, 1, 2, 3, 4, 5, 6)) == \
+        (9, 1, 2, 3, 4, 5, 6)
+
+
+def test_window_layouts_are_derived_and_few_are_kept():
+    from pneu_teleop.interface import wire
+    # header 12 + frame_id 1, pad 3, names 4 + 4 + 10, pad 2, count 4: points start at 40
+    assert wire._COUNT_OFFSET == 4 + 36
+    # point 1 at 40: count 40-44, pad, x1D 48-56; 56-60, pad, 64-72; 72-76, pad, 80-88;
+    # effort count 88-92, time_from_start 92-100. Point 2 at 100: count 100-104, x1D 104-112,
+    # ..., time_from_start 148-156 (no padding needed before its doubles)
+    assert wire.window_layout(1).size == 4 + 100
+    assert wire.window_layout(2).size == 4 + 156
+    assert wire.window_layout.cache_info().maxsize == 8
+    too_long = WindowCodec(1, T_NS).decode(WindowCodec(wire.MAX_WINDOW_POINTS + 1, T_NS).encode(
+        0, *[[0.0] * (wire.MAX_WINDOW_POINTS + 1)] * 3))
+    assert too_long is not None  # not a fast-path window, but rclpy reads it

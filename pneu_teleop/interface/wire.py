@@ -1,93 +1,234 @@
 """
-Fast CDR encoding and decoding of the reference window (``trajectory_msgs/JointTrajectory``).
+Fast CDR encoding and decoding of the control messages (DESIGN section 3).
 
-A 21-point window costs about 0.1 ms to build and as much to read as rclpy message objects
-(one Python object per point, per array, per duration), twice the rest of the loop. The
-window the master publishes always has the same layout (joint ``insertion``, one position,
-velocity and acceleration per point, no effort), so its CDR bytes are packed and unpacked
-with one precomputed :class:`struct.Struct`. The bytes are the standard little-endian XCDR1
-serialisation (checked against ``rclpy.serialization`` in the tests), so every other
-subscriber sees an ordinary message. A window of any other layout is decoded by rclpy.
+Built as rclpy message objects, a 21-point reference window costs about 0.1 ms to build and
+as much to read (one Python object per point, per array, per duration), twice the rest of the
+loop. The control messages always have the same layout (joint ``insertion``, an empty
+``frame_id``, one value per array), so their CDR bytes are packed and unpacked with one
+precomputed :class:`struct.Struct` per layout. Each layout is derived from one field list
+(:class:`Field`): the alignment, the struct, where the values are and which fields must hold
+which constants. The bytes are the standard little-endian XCDR1 serialisation (checked against
+``rclpy.serialization`` in the tests), so every other subscriber sees ordinary messages. A
+message of any other layout is decoded by rclpy (:func:`deserialize`, the slow path); one that
+cannot be decoded gives ``None``.
+
+Layouts are immutable and every encode builds its own value list, so a codec may be shared
+between threads.
 """
 
+from dataclasses import dataclass
+import functools
 import importlib
 import struct
 
-
+from pneu_teleop.core.parameters import MAX_DELAY_STEPS
 from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.topics import JOINT
 
-_ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
+ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
+# a window has preview_steps + 1 points; a longer one is not a reference window
+MAX_WINDOW_POINTS = MAX_DELAY_STEPS + 1
+_SIZES = {'i': 4, 'I': 4, 'd': 8}
 
 
-class _Layout:
-    """Build a struct format, tracking CDR alignment (relative to the payload start)."""
+@dataclass(frozen=True)
+class Field:
+    """
+    One CDR primitive: its struct code and, if every message has the same there, the value.
+
+    :param code: ``i`` (int32), ``I`` (uint32), ``d`` (float64) or ``<n>s`` (n bytes)
+    :param constant: the value every message of the layout has, or ``None`` for a value
+    """
+
+    code: str
+    constant: object = None
+
+    @property
+    def size(self):
+        """Return the alignment (and size) of a primitive, 1 for bytes."""
+        return _SIZES.get(self.code, 1)
+
+
+def _text(value):
+    """Return the fields of a CDR string: uint32 length with the terminating zero, bytes."""
+    encoded = value.encode() + b'\0'
+    return [Field('I', len(encoded)), Field(f'{len(encoded)}s', encoded)]
+
+
+HEADER = [Field('i'), Field('I')] + _text('')  # stamp sec, nanosec, empty frame_id
+ONE_JOINT = [Field('I', 1)] + _text(JOINT)    # a name sequence of joint 'insertion'
+ONE_DOUBLE = [Field('I', 1), Field('d')]      # a float64 sequence of one value
+
+
+class Layout:
+    """
+    A fixed message layout, derived from its field list.
+
+    :param fields: the primitives in CDR order
+    """
+
+    def __init__(self, fields):
+        codes, offset = ['<'], 0
+        for field in fields:
+            padding = (-offset) % field.size
+            if padding:
+                codes.append(f'{padding}x')
+            codes.append(field.code)
+            offset += padding + (field.size if field.code in _SIZES else int(field.code[:-1]))
+        self.struct = struct.Struct(''.join(codes))
+        self.size = len(ENCAPSULATION) + self.struct.size
+        self.values = tuple(i for i, f in enumerate(fields) if f.constant is None)
+        self.constants = tuple((i, f.constant) for i, f in enumerate(fields)
+                               if f.constant is not None)
+        self.template = tuple(0 if f.constant is None else f.constant for f in fields)
+
+    def pack(self, values):
+        """
+        Serialise a full list of field values.
+
+        :param values: one per field, in order
+        :returns: the CDR bytes
+        """
+        return ENCAPSULATION + self.struct.pack(*values)
+
+    def unpack(self, data):
+        """
+        Return the fields of bytes of this layout, or ``None`` when they are not.
+
+        :param data: CDR bytes (DDS may add trailing padding: longer is fine)
+        :returns: the field tuple
+        """
+        if len(data) < self.size or data[:4] != ENCAPSULATION:
+            return None
+        return self.struct.unpack_from(data, 4)
+
+
+class FixedCodec:
+    """
+    A message of one fixed layout: a header, then the values of :attr:`FIELDS`.
+
+    Subclasses give :attr:`TYPE_NAME`, :attr:`FIELDS` (after the header) and
+    :meth:`_from_message` (the values of a message of another layout, or ``None``).
+    """
+
+    TYPE_NAME = ''
+    FIELDS = ()
 
     def __init__(self):
-        self.format = ['<']
-        self.offset = 0
+        self.layout = Layout(HEADER + list(self.FIELDS))
+        self._positions = self.layout.values[2:]  # after the stamp's sec and nanosec
 
-    def align(self, size):
-        padding = (-self.offset) % size
-        if padding:
-            self.format.append(f'{padding}x')
-            self.offset += padding
+    def encode(self, stamp_ns, *values):
+        """
+        Serialise a message.
 
-    def add(self, code, size, count=1):
-        self.align(size)
-        self.format.append(f'{count}{code}' if count != 1 else code)
-        self.offset += size * count
+        :param stamp_ns: header stamp (ns)
+        :param values: the message's values, in :attr:`FIELDS` order
+        :returns: the CDR bytes, publishable as a serialized message of :attr:`TYPE_NAME`
+        """
+        fields = list(self.layout.template)
+        fields[0], fields[1] = divmod(int(stamp_ns), NS_PER_S)
+        for position, value in zip(self._positions, values):
+            fields[position] = value
+        return self.layout.pack(fields)
 
-    def raw(self, count):
-        self.format.append(f'{count}s')
-        self.offset += count
+    def decode(self, data):
+        """
+        Deserialise a message.
 
-    def build(self):
-        return struct.Struct(''.join(self.format))
-
-
-def _window_struct(points):
-    layout = _Layout()
-    layout.add('i', 4)  # header.stamp.sec
-    layout.add('I', 4)  # header.stamp.nanosec
-    layout.add('I', 4)  # frame_id length (with its terminating zero)
-    layout.raw(1)       # empty frame_id: '\0'
-    layout.add('I', 4)  # joint_names count
-    layout.add('I', 4)  # name length
-    layout.raw(len(JOINT) + 1)
-    layout.add('I', 4)  # points count
-    for _ in range(points):
-        for _array in range(3):  # positions, velocities, accelerations: one double each
-            layout.add('I', 4)
-            layout.add('d', 8)
-        layout.add('I', 4)  # effort: empty
-        layout.add('i', 4)  # time_from_start.sec
-        layout.add('I', 4)  # time_from_start.nanosec
-    return layout.build()
+        :param data: CDR bytes
+        :returns: (stamp ns, values...) or ``None`` when it is not a well-formed message of
+            the expected content
+        """
+        fields = self.layout.unpack(data)
+        if fields is not None and all(fields[i] == value for i, value in self.layout.constants):
+            return (fields[0] * NS_PER_S + fields[1],) + tuple(fields[i] for i in self._positions)
+        message = deserialize(data, self.TYPE_NAME)
+        values = None if message is None else self._from_message(message)
+        if values is None:
+            return None
+        stamp = message.header.stamp
+        return (stamp.sec * NS_PER_S + stamp.nanosec,) + tuple(values)
 
 
-def _all(values, expected):
-    return values.count(expected) == len(values)
+class StateCodec(FixedCodec):
+    """``sensor_msgs/JointState`` of joint ``insertion``: (x1, x2, effort)."""
+
+    TYPE_NAME = 'sensor_msgs/msg/JointState'
+    FIELDS = ONE_JOINT + ONE_DOUBLE * 3  # position, velocity, effort
+
+    @staticmethod
+    def _from_message(message):
+        try:
+            index = list(message.name).index(JOINT) if message.name else 0
+            return (message.position[index], message.velocity[index],
+                    message.effort[index] if len(message.effort) > index else 0.0)
+        except (ValueError, IndexError):
+            return None
+
+
+class PressureCodec(FixedCodec):
+    """``sensor_msgs/FluidPressure``: (fluid_pressure, variance)."""
+
+    TYPE_NAME = 'sensor_msgs/msg/FluidPressure'
+    FIELDS = [Field('d'), Field('d')]
+
+    @staticmethod
+    def _from_message(message):
+        return message.fluid_pressure, message.variance
+
+
+class WrenchCodec(FixedCodec):
+    """``geometry_msgs/WrenchStamped``: (force x, y, z, torque x, y, z)."""
+
+    TYPE_NAME = 'geometry_msgs/msg/WrenchStamped'
+    FIELDS = [Field('d')] * 6
+
+    @staticmethod
+    def _from_message(message):
+        force, torque = message.wrench.force, message.wrench.torque
+        return force.x, force.y, force.z, torque.x, torque.y, torque.z
+
+
+# one point of a window: positions, velocities, accelerations of one value, no effort,
+# then time_from_start (sec, nanosec)
+POINT = ONE_DOUBLE * 3 + [Field('I', 0), Field('i'), Field('I')]
+_WINDOW_PREFIX = HEADER + ONE_JOINT
+# where the points count starts: after the prefix, aligned as a uint32
+_COUNT_OFFSET = Layout(_WINDOW_PREFIX + [Field('I')]).size - 4
+# within a point's fields: x1D, x2D, x3D, time_from_start sec, nanosec
+_X1, _X2, _X3, _SEC, _NANOSEC = (i for i, f in enumerate(POINT) if f.constant is None)
+_POINT_CONSTANTS = tuple((i, f.constant) for i, f in enumerate(POINT) if f.constant is not None)
+
+
+@functools.lru_cache(maxsize=8)
+def window_layout(points):
+    """
+    Return the layout of a window of a number of points (a few are kept: the graph uses one).
+
+    :param points: the points count
+    :returns: a :class:`Layout`
+    """
+    return Layout(_WINDOW_PREFIX + [Field('I', points)] + POINT * points)
 
 
 class WindowCodec:
     """
-    Encode and decode reference windows.
+    Encode and decode reference windows (``trajectory_msgs/JointTrajectory``).
 
     :param points: points per window this side encodes (preview_steps + 1)
     :param period_ns: T in nanoseconds (``time_from_start = i T``)
     """
 
-    # offset of the points count in a window of joint 'insertion' with an empty frame_id
-    _COUNT_OFFSET = 4 + 36
-
     def __init__(self, points, period_ns):
         self.points = points
-        self.struct = _window_struct(points)
-        self._structs = {points: self.struct}
-        self._name = JOINT.encode() + b'\0'
-        self._offsets = [divmod(i * period_ns, NS_PER_S) for i in range(points)]
-        self._values = [0] * (8 + 9 * points)
+        self.layout = window_layout(points)
+        self._first = len(_WINDOW_PREFIX) + 1  # the first point's first field
+        template = list(self.layout.template)
+        offsets = [divmod(i * period_ns, NS_PER_S) for i in range(points)]
+        template[self._first + _SEC::len(POINT)] = [sec for sec, _ in offsets]
+        template[self._first + _NANOSEC::len(POINT)] = [nanosec for _, nanosec in offsets]
+        self._template = tuple(template)
 
     def encode(self, stamp_ns, x1, x2, x3):
         """
@@ -99,16 +240,13 @@ class WindowCodec:
         :param x3: x3D per point
         :returns: the CDR bytes, publishable as a serialized ``JointTrajectory``
         """
-        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
-        values = self._values
-        values[0:8] = (sec, nanosec, 1, b'\0', 1, len(self._name), self._name, self.points)
-        index = 8
-        for i in range(self.points):
-            offset_sec, offset_nanosec = self._offsets[i]
-            values[index:index + 9] = (1, x1[i], 1, x2[i], 1, x3[i], 0, offset_sec,
-                                       offset_nanosec)
-            index += 9
-        return _ENCAPSULATION + self.struct.pack(*values)
+        fields = list(self._template)
+        fields[0], fields[1] = divmod(int(stamp_ns), NS_PER_S)
+        first, step, end = self._first, len(POINT), self._first + len(POINT) * self.points
+        fields[first + _X1:end:step] = x1
+        fields[first + _X2:end:step] = x2
+        fields[first + _X3:end:step] = x3
+        return self.layout.pack(fields)
 
     def decode(self, data):
         """
@@ -122,30 +260,33 @@ class WindowCodec:
         return fast if fast is not None else self._decode_any(data)
 
     def _decode_fixed(self, data):
-        if len(data) < self._COUNT_OFFSET + 4 or data[:4] != _ENCAPSULATION:
+        if len(data) < _COUNT_OFFSET + 4 or data[:4] != ENCAPSULATION:
             return None
-        count = int.from_bytes(data[self._COUNT_OFFSET:self._COUNT_OFFSET + 4], 'little')
-        if not 0 < count <= 100_000:
+        count = int.from_bytes(data[_COUNT_OFFSET:_COUNT_OFFSET + 4], 'little')
+        if not 0 < count <= MAX_WINDOW_POINTS:
             return None
-        layout = self._structs.get(count)
-        if layout is None:
-            layout = self._structs[count] = _window_struct(count)
-        # DDS may deliver trailing alignment padding: a longer buffer is fine
-        if len(data) < 4 + layout.size:
+        layout = self.layout if count == self.points else window_layout(count)
+        fields = layout.unpack(data)
+        if fields is None or not _prefix_matches(fields):
             return None
-        fields = layout.unpack_from(data, 4)
-        if fields[2] == 1 and fields[4] == 1 and fields[6] == self._name and \
-                _all(fields[8::9], 1) and _all(fields[10::9], 1) and \
-                _all(fields[12::9], 1) and _all(fields[14::9], 0):
-            return (fields[0] * NS_PER_S + fields[1],
-                    fields[9::9], fields[11::9], fields[13::9])
-        return None
+        first, step = self._first, len(POINT)
+        points = fields[first:]
+        for index, value in _POINT_CONSTANTS:
+            if points[index::step].count(value) != count:
+                return None
+        return (fields[0] * NS_PER_S + fields[1], points[_X1::step], points[_X2::step],
+                points[_X3::step])
 
     @staticmethod
     def _decode_any(data):
         message = deserialize(data, 'trajectory_msgs/msg/JointTrajectory')
         # not a JointTrajectory: the caller counts it as rejected
         return None if message is None else window_from_message(message)
+
+
+def _prefix_matches(fields):
+    return all(fields[i] == value for i, value in window_layout(1).constants
+               if i < len(_WINDOW_PREFIX))
 
 
 def message_class(type_name):
@@ -199,134 +340,3 @@ def window_from_message(message):
         x3.append(point.accelerations[0] if len(point.accelerations) else 0.0)
     stamp = message.header.stamp
     return stamp.sec * NS_PER_S + stamp.nanosec, x1, x2, x3
-
-
-def _header(layout):
-    layout.add('i', 4)  # header.stamp.sec
-    layout.add('I', 4)  # header.stamp.nanosec
-    layout.add('I', 4)  # frame_id length (with its terminating zero)
-    layout.raw(1)       # empty frame_id
-
-
-class _FixedCodec:
-    """
-    A message of one fixed layout: a header with an empty frame_id, then doubles.
-
-    Subclasses give the layout (:meth:`_layout`), the constant fields the decoder checks
-    (``_constants``: {field index: value}), where the doubles are (``_doubles``), the message
-    type (``TYPE_NAME``) and how to read the doubles from a message (:meth:`_from_message`).
-    """
-
-    TYPE_NAME = ''
-
-    def __init__(self):
-        self.struct = self._layout()
-        self.size = len(_ENCAPSULATION) + self.struct.size
-        self._template = [0] * len(self._fields())
-
-    def _fields(self):
-        return self.struct.unpack(bytes(self.struct.size))
-
-    def encode(self, stamp_ns, *doubles):
-        """
-        Serialise a message.
-
-        :param stamp_ns: header stamp (ns)
-        :param doubles: the message's values, in layout order
-        :returns: the CDR bytes, publishable as a serialized message of :attr:`TYPE_NAME`
-        """
-        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
-        values = self._template
-        values[0], values[1] = sec, nanosec
-        for index, (position, value) in enumerate(zip(self._doubles, doubles)):
-            values[position] = value
-        for position, value in self._constants.items():
-            values[position] = value
-        return _ENCAPSULATION + self.struct.pack(*values)
-
-    def decode(self, data):
-        """
-        Deserialise a message.
-
-        :param data: CDR bytes
-        :returns: (stamp ns, doubles...) or ``None`` when it is not a well-formed message of
-            the expected content
-        """
-        if len(data) >= self.size and data[:4] == _ENCAPSULATION:
-            fields = self.struct.unpack_from(data, 4)
-            if all(fields[i] == value for i, value in self._constants.items()):
-                return (fields[0] * NS_PER_S + fields[1],) + \
-                    tuple(fields[i] for i in self._doubles)
-        message = deserialize(data, self.TYPE_NAME)
-        doubles = None if message is None else self._from_message(message)
-        if doubles is None:
-            return None
-        stamp = message.header.stamp
-        return (stamp.sec * NS_PER_S + stamp.nanosec,) + tuple(doubles)
-
-
-class StateCodec(_FixedCodec):
-    """``sensor_msgs/JointState`` of joint ``insertion``: (x1, x2, effort)."""
-
-    TYPE_NAME = 'sensor_msgs/msg/JointState'
-
-    def _layout(self):
-        layout = _Layout()
-        _header(layout)
-        layout.add('I', 4)  # name count
-        layout.add('I', 4)  # name length
-        layout.raw(len(JOINT) + 1)
-        for _array in range(3):  # position, velocity, effort: one double each
-            layout.add('I', 4)
-            layout.add('d', 8)
-        self._constants = {2: 1, 3: b'\0', 4: 1, 5: len(JOINT) + 1, 6: JOINT.encode() + b'\0',
-                           7: 1, 9: 1, 11: 1}
-        self._doubles = (8, 10, 12)
-        return layout.build()
-
-    @staticmethod
-    def _from_message(message):
-        try:
-            index = list(message.name).index(JOINT) if message.name else 0
-            return (message.position[index], message.velocity[index],
-                    message.effort[index] if len(message.effort) > index else 0.0)
-        except (ValueError, IndexError):
-            return None
-
-
-class PressureCodec(_FixedCodec):
-    """``sensor_msgs/FluidPressure``: (fluid_pressure, variance)."""
-
-    TYPE_NAME = 'sensor_msgs/msg/FluidPressure'
-
-    def _layout(self):
-        layout = _Layout()
-        _header(layout)
-        layout.add('d', 8)
-        layout.add('d', 8)
-        self._constants = {2: 1, 3: b'\0'}
-        self._doubles = (4, 5)
-        return layout.build()
-
-    @staticmethod
-    def _from_message(message):
-        return message.fluid_pressure, message.variance
-
-
-class WrenchCodec(_FixedCodec):
-    """``geometry_msgs/WrenchStamped``: (force x, y, z, torque x, y, z)."""
-
-    TYPE_NAME = 'geometry_msgs/msg/WrenchStamped'
-
-    def _layout(self):
-        layout = _Layout()
-        _header(layout)
-        layout.add('d', 8, 6)
-        self._constants = {2: 1, 3: b'\0'}
-        self._doubles = (4, 5, 6, 7, 8, 9)
-        return layout.build()
-
-    @staticmethod
-    def _from_message(message):
-        force, torque = message.wrench.force, message.wrench.torque
-        return force.x, force.y, force.z, torque.x, torque.y, torque.z

@@ -18,7 +18,6 @@ from pneu_teleop.core.config import reflector_config
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.core.sample_grid import finite
-from pneu_teleop.interface.stamps import stamp_ns
 from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import WrenchCodec
 from pneu_teleop.nodes.lifecycle import run_nodes
@@ -78,32 +77,6 @@ class ForceReflectorNode(TeleopNode):
         decoded = self.decode(self.codec, data)
         if decoded is not None:
             self.reflect(decoded[0], decoded[1])
-
-    def on_sensor(self, message):
-        """
-        Take a force-sensor sample.
-
-        :param message: ``geometry_msgs/WrenchStamped`` on /slave/force
-        """
-        self.on_input(message, 'sensor')
-
-    def on_estimate(self, message):
-        """
-        Take a disturbance-estimate sample.
-
-        :param message: ``geometry_msgs/WrenchStamped`` on the estimate topic
-        """
-        self.on_input(message, 'estimate')
-
-    def on_input(self, message, source):
-        """
-        Reflect one sample of the selected source.
-
-        :param message: ``geometry_msgs/WrenchStamped``
-        :param source: which topic it came from
-        """
-        if source == self.config.source:
-            self.reflect(stamp_ns(message.header.stamp), message.wrench.force.x)
 
     def reflect(self, stamp, force):
         """

@@ -206,15 +206,6 @@ class MasterReferenceNode(TeleopNode):
         if self.device:
             self.device_force_pub.publish(data)
 
-    def on_feedback(self, message):
-        """
-        Receive the force to render; forward it to the device in device mode.
-
-        :param message: ``geometry_msgs/WrenchStamped``
-        """
-        if self._take_feedback(message.wrench.force.x) and self.device:
-            self.device_force_pub.publish(message)
-
     def _take_feedback(self, force):
         if not finite(force):
             self.counters['rejected_inputs'] += 1

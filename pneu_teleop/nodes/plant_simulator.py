@@ -34,7 +34,7 @@ from pneu_teleop.core.config import plant_config
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
-from pneu_teleop.interface.stamps import NS_PER_S, stamp_ns
+from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WrenchCodec
 from pneu_teleop.nodes.lifecycle import run_nodes
@@ -211,14 +211,6 @@ class PlantSimulatorNode(TeleopNode):
         decoded = self.decode(self.pressure_codec, data)
         if decoded is not None:
             self.take_command(decoded[0], decoded[1])
-
-    def on_command(self, message):
-        """
-        Take a command message.
-
-        :param message: ``sensor_msgs/FluidPressure``
-        """
-        self.take_command(stamp_ns(message.header.stamp), message.fluid_pressure)
 
     def take_command(self, stamp, command):
         """

@@ -1,8 +1,8 @@
 """
 The ``recorder`` node: every message of the graph's topics into a rosbag2 bag (DESIGN 8).
 
-- Raw intake: each topic is subscribed without deserialisation (RELIABLE, KEEP_LAST 1000,
-  as the writers, so a recorder that falls behind by up to 1 s loses nothing). Every
+- Raw intake: each topic is subscribed without deserialisation (RELIABLE, KEEP_LAST 10,000:
+  a recorder whose process falls behind by up to 10 s loses nothing). Every
   ``drain_period`` (5 ms) a timer takes what the middleware holds, in receive order, and
   writes it: ``log_time`` = the middleware's receive time, ``publish_time`` = the
   publisher's source timestamp (as rosbag2 writes them), ``sequence`` = the publisher's
@@ -10,7 +10,9 @@ The ``recorder`` node: every message of the graph's topics into a rosbag2 bag (D
   Draining in batches costs about 60 % of the CPU of one callback per message, and it is
   the way to get the receive time and sequence number here: this rclpy's EventsExecutor
   fails ("SystemError: null argument") on callbacks that ask for ``MessageInfo``. The
-  intake subscriptions are therefore not handed to the executor.
+  intake subscriptions therefore belong to a second node, ``<name>_intake``, that no
+  executor spins (no parameter services, no rosout); they are ordinary rclpy
+  subscriptions, drained with ``Subscription.handle.take_message`` as the executors do.
 - Start: ``start_topic`` (the plant's state) is subscribed last, once every other topic
   has a matched publisher, or after ``start_timeout``; the plant waits for its state's
   subscribers, so the bag holds the run from its first sample.
@@ -44,9 +46,8 @@ from pneu_teleop.interface.wire import message_class
 from pneu_teleop.nodes.lifecycle import run_nodes
 from pneu_teleop.nodes.qos import record_qos
 from pneu_teleop.nodes.teleop_node import TeleopNode
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-from rclpy.type_support import check_is_valid_msg_type
 
 READY_SETTLE = 0.3
 
@@ -82,22 +83,24 @@ def params_files(argv):
     return files
 
 
-class _Intake:
-    """A raw subscription the recorder drains itself (not seen by the executor)."""
+def _never_called(data):
+    """Do nothing: the intake node is never spun; its subscriptions are drained instead."""
 
-    def __init__(self, node, topic, type_name, qos):
+
+class _Intake:
+    """A raw subscription of the intake node, drained by the recorder's own timer."""
+
+    def __init__(self, intake_node, topic, type_name, qos):
         self.topic = topic
         self.type_name = type_name
-        self.message_type = message_class(type_name)
-        check_is_valid_msg_type(self.message_type)
-        with node.handle:
-            self.handle = _rclpy.Subscription(node.handle, self.message_type, topic,
-                                              qos.get_c_qos_profile())
+        self.subscription = intake_node.create_subscription(
+            message_class(type_name), topic, _never_called, qos, raw=True)
         self.channel_registered = False
 
     def take_all(self, batch):
-        take = self.handle.take_message
-        message_type = self.message_type
+        subscription = self.subscription
+        take = subscription.handle.take_message  # what the executors call: public API
+        message_type = subscription.msg_type
         while True:
             taken = take(message_type, True)
             if taken is None:
@@ -107,10 +110,7 @@ class _Intake:
                           info['source_timestamp'], info['publication_sequence_number'] or 0))
 
     def publisher_count(self):
-        return self.handle.get_publisher_count()
-
-    def destroy(self):
-        self.handle.destroy_when_not_in_use()
+        return self.subscription.get_publisher_count()
 
 
 class RecorderNode(TeleopNode):
@@ -131,6 +131,10 @@ class RecorderNode(TeleopNode):
         self.received = dict.fromkeys(config.topics, 0)
         self.intakes = {}
         self.intake_qos = record_qos(self.values['lockstep'])
+        # a second node that no executor spins: its subscriptions are drained by on_drain
+        self.intake_node = Node(f'{self.get_name()}_intake', namespace=self.get_namespace(),
+                                context=self.context, start_parameter_services=False,
+                                enable_rosout=False)
         self.fault = ''
         self.closed = False
         self.ready_since = None
@@ -187,35 +191,38 @@ class RecorderNode(TeleopNode):
 
     def on_discover(self):
         """Subscribe to topics as their types become known; ``start_topic`` last."""
-        config = self.config
-        pending = [t for t in config.topics if t not in self.intakes]
-        if not pending:
-            return
-        start = config.start_topic
-        for topic in pending:
-            if topic == start:
-                continue
-            type_name = self._type_of(topic)
-            if type_name is not None:
-                self.intakes[topic] = _Intake(self, topic, type_name, self.intake_qos)
-        if start and start not in self.intakes:
-            others = [self.intakes.get(t) for t in config.topics if t != start]
-            matched = all(i is not None and i.publisher_count() > 0 for i in others)
-            now = self.monotonic()
-            self.ready_since = (self.ready_since or now) if matched else None
-            waited = now - self.started_at
-            if (matched and now - self.ready_since >= READY_SETTLE) or \
-                    waited >= config.start_timeout:
-                type_name = self._type_of(start)
-                if type_name is not None:
-                    if not matched:
-                        missing = [t for t, i in zip([t for t in config.topics if t != start],
-                                                     others)
-                                   if i is None or i.publisher_count() == 0]
-                        self.get_logger().warning(
-                            f'start_timeout: recording {start} although {missing} have no '
-                            f'publisher yet')
-                    self.intakes[start] = _Intake(self, start, type_name, self.intake_qos)
+        start = self.config.start_topic
+        for topic in self.config.topics:
+            if topic != start and topic not in self.intakes:
+                self._subscribe(topic)
+        if start and start not in self.intakes and self._start_gate_open():
+            self._subscribe(start)
+
+    def _subscribe(self, topic):
+        type_name = self._type_of(topic)
+        if type_name is not None:
+            self.intakes[topic] = _Intake(self.intake_node, topic, type_name, self.intake_qos)
+
+    def _start_gate_open(self):
+        """
+        Tell whether to subscribe to ``start_topic`` now.
+
+        Once every other topic has had a matched publisher for ``READY_SETTLE``, or after
+        ``start_timeout`` (with a warning naming the topics still without a publisher).
+        """
+        others = [t for t in self.config.topics if t != self.config.start_topic]
+        missing = [t for t in others
+                   if t not in self.intakes or self.intakes[t].publisher_count() == 0]
+        now = self.monotonic()
+        self.ready_since = None if missing else (self.ready_since or now)
+        if not missing:
+            return now - self.ready_since >= READY_SETTLE
+        if now - self.started_at < self.config.start_timeout:
+            return False
+        self.get_logger().warning(f'start_timeout: recording {self.config.start_topic} '
+                                  f'although {missing} have no publisher yet',
+                                  throttle_duration_sec=5.0)
+        return True
 
     # the loop ---------------------------------------------------------------------------
     def on_drain(self):
@@ -345,10 +352,9 @@ class RecorderNode(TeleopNode):
                 f'({self.counters["dropped"]} dropped)')
 
     def destroy_node(self):
-        """Destroy the intake subscriptions (the executor does not know them), then the node."""
-        for intake in self.intakes.values():
-            intake.destroy()
+        """Destroy the intake node (no executor knows it), then this one."""
         self.intakes.clear()
+        self.intake_node.destroy_node()
         return super().destroy_node()
 
 
