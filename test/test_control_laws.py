@@ -7,9 +7,9 @@ code under test.
 
 from dataclasses import replace
 
-from pneu_teleop.core.config import ControllerConfig
 from pneu_teleop.core.control_laws import control_law, disturbance_estimate, estimator_update
 from pneu_teleop.core.controllers import Controller
+from pneu_teleop.core.node_configs import ControllerConfig
 import pytest
 
 T = 0.001

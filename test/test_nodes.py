@@ -391,11 +391,13 @@ def test_topic_names_are_the_contract():
 
 
 def test_device_mapping_scales_limits_and_rate_limits():
+    from pneu_teleop.core.config import load_scenario
     from pneu_teleop.core.reflector import DeviceMapping
-    values = {'motion_scale': 0.5, 'device_offset': 0.1, 'workspace_min': 0.0,
-              'workspace_max': 0.02, 'velocity_limit': 0.01, 'sample_period': 0.001,
-              'feedforward': True}
-    mapping = DeviceMapping(values)
+    scenario = load_scenario(None, [
+        'master_reference.motion_scale=0.5', 'master_reference.device_offset=0.1',
+        'master_reference.workspace_min=0.0', 'master_reference.workspace_max=0.02',
+        'master_reference.velocity_limit=0.01', 'master_reference.feedforward=true'])
+    mapping = DeviceMapping(scenario.reference)
     assert mapping.step(None) == (0.0, 0.0, 0.0)  # no device sample yet
     # target 0.5 (0.12 - 0.1) = 10 mm; at most 0.01 m/s * 1 ms = 10 um per sample
     x1, x2, _ = mapping.step(0.12)
@@ -468,3 +470,24 @@ def test_loop_statistics_are_exact_to_half_a_microsecond_and_slide():
     assert figures['overruns'] == 20  # over the whole run: every 250th period is 4 ms
     assert figures['latency_p999_ms'] == pytest.approx(
         1e3 * 0.3 * sorted(periods[-2000:])[math.ceil(99.9 / 100 * 2000) - 1], abs=1e-3)
+
+
+def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
+    """SCHED_FIFO on every thread, the middleware's included (issue: samples lost under load)."""
+    import os
+    import signal
+    sys.path.insert(0, str(ROOT / 'test'))
+    from _waiting import log_says, wait_until
+    log = tmp_path / 'reflector.log'
+    with open(log, 'w') as stream:
+        process = subprocess.Popen(
+            [sys.executable, '-m', 'pneu_teleop.nodes.force_reflector', '--ros-args', '-p',
+             'realtime_priority:=10'], stdout=stream, stderr=subprocess.STDOUT)
+    try:
+        wait_until(log_says(log, 'SCHED_FIFO priority 10'), 30.0, 'the priority')
+        threads = [int(t) for t in os.listdir(f'/proc/{process.pid}/task')]
+        assert len(threads) > 1  # the middleware's threads exist by then
+        assert all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in threads)
+    finally:
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=20) == 0

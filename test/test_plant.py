@@ -4,8 +4,9 @@ from dataclasses import replace
 import math
 
 import numpy as np
-from pneu_teleop.core.config import DisturbanceConfig, load_scenario, PlantConfig
+from pneu_teleop.core.config import load_scenario
 from pneu_teleop.core.disturbance import Disturbance, square_sign, square_sign_array
+from pneu_teleop.core.node_configs import DisturbanceConfig, PlantConfig
 from pneu_teleop.core.plant import DelayLine, DelaySchedule, Plant
 from pneu_teleop.core.simulation import simulate
 import pytest

@@ -4,8 +4,8 @@ from dataclasses import replace
 import math
 
 import numpy as np
-from pneu_teleop.core.config import ReferenceConfig
 from pneu_teleop.core.metrics import compute_metrics
+from pneu_teleop.core.node_configs import ReferenceConfig
 from pneu_teleop.core.reference import Reference
 import pytest
 

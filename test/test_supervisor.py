@@ -12,8 +12,9 @@ import subprocess
 import sys
 
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import controller_config, resolve_values
+from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.controllers import Controller
+from pneu_teleop.core.node_configs import controller_config, run_settings
 from pneu_teleop.core.supervisor import (
     Command, CONTROL, DUPLICATE, FAULT, LATCHED, SHUTDOWN, STARTUP, Supervisor,
     SupervisorSettings, WATCHDOG)
@@ -40,9 +41,11 @@ class FakeClock:
 def make(**values):
     """Return a supervisor built from the parameter table with overrides, and its clock."""
     resolved = resolve_values({P.CONTROLLER: values}, 'test')[P.CONTROLLER]
-    settings = SupervisorSettings.from_values(resolved, round(resolved['sample_period'] * 1e9))
+    config = controller_config(resolved, 'test')
+    settings = SupervisorSettings.from_config(config, run_settings(resolved),
+                                              round(resolved['sample_period'] * 1e9))
     clock = FakeClock()
-    return Supervisor(controller_config(resolved, 'test'), settings, clock), clock
+    return Supervisor(config, settings, clock), clock
 
 
 def window(x1=0.01, points=POINTS):
@@ -476,10 +479,12 @@ def test_settings_are_typed_from_the_parameter_table():
     """Settings: built from the node's resolved values; the defaults are the table's."""
     resolved = resolve_values({P.CONTROLLER: {'safe_mode': 'hold', 'lockstep': True}},
                               'test')[P.CONTROLLER]
-    settings = SupervisorSettings.from_values(resolved, 2_000_000)
+    settings = SupervisorSettings.from_config(controller_config(resolved), run_settings(resolved),
+                                              2_000_000)
     assert settings == SupervisorSettings(safe_mode='hold', lockstep=True, period_ns=2_000_000)
     defaults = resolve_values({P.CONTROLLER: {}}, 'test')[P.CONTROLLER]
-    assert SupervisorSettings.from_values(defaults, 1_000_000) == SupervisorSettings()
+    assert SupervisorSettings.from_config(controller_config(defaults), run_settings(defaults),
+                                          1_000_000) == SupervisorSettings()
     with pytest.raises(ValueError, match='safe_mode'):
         SupervisorSettings(safe_mode='drift')
     with pytest.raises(dataclasses.FrozenInstanceError):

@@ -5,7 +5,7 @@ Every function here is plain arithmetic (``+ - * /`` and indexing) on its argume
 computes the same thing, bit for bit, whether it is called with floats (one controller, as
 in the ROS node) or with numpy arrays holding one element per scenario (the batch engine).
 ``gains`` is any object with the attributes of
-:class:`~pneu_teleop.core.config.ControllerConfig` (floats or arrays).
+:class:`~pneu_teleop.core.node_configs.ControllerConfig` (floats or arrays).
 
 General mass and piston area (DESIGN section 2): each law is the paper's acceleration demand
 times m, plus the force terms, divided by A. The terms are added in the paper's order, so

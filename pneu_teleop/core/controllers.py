@@ -48,7 +48,7 @@ class Controller:
     """
     The adaptive-predictive slave controller (scalar; one sample per call).
 
-    :param config: a :class:`~pneu_teleop.core.config.ControllerConfig`
+    :param config: a :class:`~pneu_teleop.core.node_configs.ControllerConfig`
     """
 
     def __init__(self, config):
@@ -74,7 +74,7 @@ class Controller:
         """
         Schedule a new configuration, applied bumplessly at the next :meth:`compute`.
 
-        :param config: the new :class:`~pneu_teleop.core.config.ControllerConfig`
+        :param config: the new :class:`~pneu_teleop.core.node_configs.ControllerConfig`
         """
         self._pending = config
 

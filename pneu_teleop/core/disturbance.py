@@ -84,7 +84,7 @@ class Disturbance:
     """
     The interaction force of one scenario, with its puncture state.
 
-    :param config: a :class:`~pneu_teleop.core.config.DisturbanceConfig`
+    :param config: a :class:`~pneu_teleop.core.node_configs.DisturbanceConfig`
     """
 
     def __init__(self, config):
@@ -171,7 +171,7 @@ class DisturbanceArray:
     Every operation is the element-wise twin of :class:`Disturbance`, in the same order, so
     each element equals the scalar model's result to the last bit.
 
-    :param configs: one :class:`~pneu_teleop.core.config.DisturbanceConfig` per scenario,
+    :param configs: one :class:`~pneu_teleop.core.node_configs.DisturbanceConfig` per scenario,
         all with the same layer count and the square wave either in all or in none
     """
 

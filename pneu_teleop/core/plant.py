@@ -21,7 +21,7 @@ class DelaySchedule:
     sequence is the same whether it is read one sample at a time (the ROS plant) or all at
     once (the offline simulator).
 
-    :param config: a :class:`~pneu_teleop.core.config.PlantConfig`
+    :param config: a :class:`~pneu_teleop.core.node_configs.PlantConfig`
     """
 
     BLOCK = 4096
@@ -121,7 +121,7 @@ class Plant:
     """
     One actuator: state, disturbance and delays.
 
-    :param config: a :class:`~pneu_teleop.core.config.PlantConfig`
+    :param config: a :class:`~pneu_teleop.core.node_configs.PlantConfig`
     """
 
     def __init__(self, config):
@@ -190,7 +190,7 @@ class PlantArray:
     """
     Many actuators at once: the element-wise twin of :class:`Plant`.
 
-    :param configs: one :class:`~pneu_teleop.core.config.PlantConfig` per scenario, with
+    :param configs: one :class:`~pneu_teleop.core.node_configs.PlantConfig` per scenario, with
         one sample period and integration step, one layer count, and the square wave in all
         or in none
     """

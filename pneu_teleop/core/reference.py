@@ -24,7 +24,7 @@ class Reference:
     """
     A scripted reference trajectory.
 
-    :param config: a :class:`~pneu_teleop.core.config.ReferenceConfig`
+    :param config: a :class:`~pneu_teleop.core.node_configs.ReferenceConfig`
     """
 
     def __init__(self, config):

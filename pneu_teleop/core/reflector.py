@@ -21,7 +21,7 @@ class ForceReflector:
     """
     Scale, filter, saturate and rate-limit a force for the operator.
 
-    :param config: a :class:`~pneu_teleop.core.config.ReflectorConfig`
+    :param config: a :class:`~pneu_teleop.core.node_configs.ReflectorConfig`
     """
 
     def __init__(self, config):
@@ -32,7 +32,7 @@ class ForceReflector:
         """
         Apply new settings (the filter and output state carry over).
 
-        :param config: a :class:`~pneu_teleop.core.config.ReflectorConfig`
+        :param config: a :class:`~pneu_teleop.core.node_configs.ReflectorConfig`
         """
         self.config = config
 
@@ -68,26 +68,27 @@ class DeviceMapping:
     moved towards that target by at most ``velocity_limit T`` per sample; ``x2D`` is the
     resulting rate (with feed-forward) and ``x3D = 0``.
 
-    :param values: the master's resolved parameters
+    :param config: the master's :class:`~pneu_teleop.core.node_configs.ReferenceConfig`
     """
 
-    def __init__(self, values):
-        self.configure(values)
+    def __init__(self, config):
+        self.configure(config)
         self.position = None
 
-    def configure(self, values):
+    def configure(self, config):
         """
         Apply new settings.
 
-        :param values: the master's resolved parameters
+        :param config: the master's :class:`~pneu_teleop.core.node_configs.ReferenceConfig`
         """
-        self.scale = values['motion_scale']
-        self.offset = values['device_offset']
-        self.low = values['workspace_min']
-        self.high = values['workspace_max']
-        self.max_step = values['velocity_limit'] * values['sample_period']
-        self.period = values['sample_period']
-        self.feedforward = values['feedforward']
+        device = config.device
+        self.scale = device.motion_scale
+        self.offset = device.offset
+        self.low = device.workspace_min
+        self.high = device.workspace_max
+        self.max_step = device.velocity_limit * config.sample_period
+        self.period = config.sample_period
+        self.feedforward = config.feedforward
 
     def step(self, device_position):
         """

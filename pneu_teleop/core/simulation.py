@@ -88,7 +88,7 @@ def reference_table(reference_config, samples):
     """
     Tabulate a scenario's reference for every sample a run and its preview can read.
 
-    :param reference_config: a :class:`~pneu_teleop.core.config.ReferenceConfig`
+    :param reference_config: a :class:`~pneu_teleop.core.node_configs.ReferenceConfig`
     :param samples: K, the samples of the run
     :returns: three lists (x1D, x2D, x3D) of length K + preview_steps
     :raises ConfigError: for ``trajectory: device``, which only a live master can provide

@@ -38,8 +38,8 @@ import collections
 from dataclasses import dataclass
 from typing import Callable, NamedTuple, Sequence
 
-from pneu_teleop.core.config import ControllerConfig
 from pneu_teleop.core.controllers import Controller
+from pneu_teleop.core.node_configs import ControllerConfig, RunSettings
 from pneu_teleop.core.parameters import SAFE_MODES
 from pneu_teleop.core.sample_grid import finite, StampedBuffer
 
@@ -93,18 +93,19 @@ class SupervisorSettings:
             raise ValueError(f'period_ns must be positive, got {self.period_ns}')
 
     @classmethod
-    def from_values(cls, values: dict, period_ns: int) -> 'SupervisorSettings':
+    def from_config(cls, config: ControllerConfig, run: RunSettings,
+                    period_ns: int) -> 'SupervisorSettings':
         """
-        Build the settings from the controller node's resolved parameters.
+        Build the settings from the controller's typed configuration.
 
-        :param values: {name: value}, as resolved from the parameter table
+        :param config: the controller's configuration (safe mode, timeouts)
+        :param run: the shared run settings (lockstep and its timeout)
         :param period_ns: the sample period T (ns)
         :returns: the settings
         """
-        return cls(safe_mode=values['safe_mode'], state_timeout=values['state_timeout'],
-                   reference_timeout=values['reference_timeout'],
-                   lockstep=values['lockstep'], lockstep_timeout=values['lockstep_timeout'],
-                   period_ns=period_ns)
+        return cls(safe_mode=config.safe_mode, state_timeout=config.state_timeout,
+                   reference_timeout=config.reference_timeout, lockstep=run.lockstep,
+                   lockstep_timeout=run.lockstep_timeout, period_ns=period_ns)
 
     def timeouts(self) -> tuple[float, float]:
         """
@@ -132,7 +133,7 @@ class Supervisor:
 
     Each input method returns the commands to publish, in order (often none or one).
 
-    :param config: the controller's :class:`~pneu_teleop.core.config.ControllerConfig`
+    :param config: the controller's :class:`~pneu_teleop.core.node_configs.ControllerConfig`
     :param settings: the :class:`SupervisorSettings`
     :param clock: a callable of no arguments returning monotonic seconds
     """

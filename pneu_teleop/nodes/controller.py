@@ -21,8 +21,8 @@ Safety (DESIGN, issue 3), on top of the supervisor's rules:
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import controller_config
 from pneu_teleop.core.loop_stats import LoopStats
+from pneu_teleop.core.node_configs import controller_config
 from pneu_teleop.core.supervisor import (
     LATCHED, LOOP_REASONS, Supervisor, SupervisorSettings, WATCHDOG_PERIOD)
 from pneu_teleop.interface.topics import TOPICS
@@ -47,9 +47,9 @@ class ControllerNode(TeleopNode):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.lockstep = self.values['lockstep']
+        self.lockstep = self.run.lockstep
         self.supervisor = Supervisor(self.config, self._settings(), self.monotonic)
-        self.loop = LoopStats(self.period, self.values['stats_window'])
+        self.loop = LoopStats(self.period, self.run.stats_window)
         self.state_codec = StateCodec()
         # raw: decoded by WindowCodec, ten times faster than rclpy message objects
         self.codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
@@ -67,7 +67,7 @@ class ControllerNode(TeleopNode):
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
 
     def _settings(self):
-        return SupervisorSettings.from_values(self.values, self.period_ns)
+        return SupervisorSettings.from_config(self.config, self.run, self.period_ns)
 
     def apply(self, config):
         """

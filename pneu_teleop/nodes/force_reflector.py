@@ -14,8 +14,8 @@ and counted. On shutdown it publishes zero force.
 
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import reflector_config
 from pneu_teleop.core.loop_stats import LoopStats
+from pneu_teleop.core.node_configs import reflector_config
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.core.sample_grid import finite
 from pneu_teleop.interface.topics import TOPICS
@@ -40,12 +40,12 @@ class ForceReflectorNode(TeleopNode):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.reflector = ForceReflector(self.config)
-        self.loop = LoopStats(self.period, self.values['stats_window'])
+        self.loop = LoopStats(self.period, self.run.stats_window)
         self.last_input_time = None
         self.fading = False
         self.codec = WrenchCodec()
         self.feedback_pub = self.create_publisher(WrenchStamped, TOPICS['feedback'],
-                                                  publish_qos(self.values['lockstep']))
+                                                  publish_qos(self.run.lockstep))
         self.input = None
         self._subscribe(self.config.source)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
@@ -56,7 +56,7 @@ class ForceReflectorNode(TeleopNode):
             self.destroy_subscription(self.input)
         topic = TOPICS['force'] if source == 'sensor' else TOPICS['estimate']
         self.input = self.create_subscription(WrenchStamped, topic, self.on_input_bytes,
-                                              input_qos(self.values['lockstep']), raw=True)
+                                              input_qos(self.run.lockstep), raw=True)
 
     def apply(self, config):
         """

@@ -8,6 +8,7 @@ import faulthandler
 import os
 import signal
 import sys
+import threading
 
 from pneu_teleop.core.errors import ConfigError
 import rclpy
@@ -38,7 +39,12 @@ def make_executor(kind, context=None):
 
 def apply_realtime_priority(priority, logger):
     """
-    Put the process under SCHED_FIFO at a priority, before the executor starts its threads.
+    Put every thread of the process under SCHED_FIFO at a priority.
+
+    Linux schedules threads, not processes: the middleware's receive and event threads exist
+    since the first node was created, so each is set, and the executor's threads, started
+    later, inherit it from this one. A starved receive thread would lose samples of a
+    reliable topic once the writer's history wraps.
 
     :param priority: 1-99, or 0 to leave scheduling alone
     :param logger: where to warn when it is not permitted
@@ -47,13 +53,24 @@ def apply_realtime_priority(priority, logger):
     if priority <= 0:
         return False
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError) as error:
+        for thread in _threads():
+            try:
+                os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
+            except ProcessLookupError:
+                continue  # a thread that has ended meanwhile
+    except OSError as error:
         logger.warning(f'realtime_priority {priority}: not permitted ({error.strerror}); '
                        f'running with normal scheduling')
         return False
-    logger.info(f'running under SCHED_FIFO priority {priority}')
+    logger.info(f'running under SCHED_FIFO priority {priority} (every thread)')
     return True
+
+
+def _threads():
+    """Return the ids of this process's threads, the calling one first."""
+    own = threading.get_native_id()
+    others = [int(name) for name in os.listdir('/proc/self/task') if int(name) != own]
+    return [own] + others
 
 
 def run_nodes(factories, args=None):
@@ -88,8 +105,8 @@ def run_nodes(factories, args=None):
             nodes.append(factory())
             nodes[-1].stop_request = stop  # a node that is done (replay) completes it
         first = nodes[0]
-        apply_realtime_priority(first.values['realtime_priority'], first.get_logger())
-        executor = make_executor(first.values['executor'])
+        apply_realtime_priority(first.run.realtime_priority, first.get_logger())
+        executor = make_executor(first.run.executor)
         for node in nodes:
             executor.add_node(node)
         while not stop.done():

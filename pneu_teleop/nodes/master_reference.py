@@ -25,8 +25,8 @@ device mode it is forwarded to ``device_force_topic``.
 
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import reference_config
 from pneu_teleop.core.loop_stats import LoopStats
+from pneu_teleop.core.node_configs import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
 from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
@@ -51,9 +51,9 @@ class MasterReferenceNode(TeleopNode):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.lockstep = self.values['lockstep']
-        self.device = self.values['trajectory'] == 'device'
-        self.loop = LoopStats(self.period, self.values['stats_window'])
+        self.lockstep = self.run.lockstep
+        self.device = self.config.trajectory == 'device'
+        self.loop = LoopStats(self.period, self.run.stats_window)
         self.counters.update(feedback_messages=0)
         self.feedback = 0.0
         self.published_up_to = -1
@@ -71,12 +71,12 @@ class MasterReferenceNode(TeleopNode):
         self.create_subscription(WrenchStamped, TOPICS['feedback'], self.on_feedback_bytes,
                                  input_qos(self.lockstep), raw=True)
         if self.device:
-            self.mapping = DeviceMapping(self.values)
+            self.mapping = DeviceMapping(self.config)
             self.device_position = None
             self.device_time = None
             self.device_force_pub = self.create_publisher(
-                WrenchStamped, self.values['device_force_topic'], PUBLISH_QOS)
-            self.create_subscription(JointState, self.values['device_topic'], self.on_device,
+                WrenchStamped, self.config.device.force_topic, PUBLISH_QOS)
+            self.create_subscription(JointState, self.config.device.topic, self.on_device,
                                      CONTROL_QOS)
         self.first_state = None
         if self.lockstep and not self.device:
@@ -93,10 +93,10 @@ class MasterReferenceNode(TeleopNode):
         """
         Take new trajectory or device settings from the next sample on.
 
-        :param config: the new :class:`~pneu_teleop.core.config.ReferenceConfig`
+        :param config: the new :class:`~pneu_teleop.core.node_configs.ReferenceConfig`
         """
         if self.device:
-            self.mapping.configure(self.values)
+            self.mapping.configure(config)
         else:
             self.reference = Reference(config)
 
@@ -168,7 +168,7 @@ class MasterReferenceNode(TeleopNode):
 
         :param message: ``sensor_msgs/JointState`` of the device
         """
-        joint = self.values['device_joint']
+        joint = self.config.device.joint
         try:
             index = list(message.name).index(joint) if joint else 0
             position = message.position[index]
@@ -183,7 +183,7 @@ class MasterReferenceNode(TeleopNode):
 
     def _device_tick(self):
         fresh = self.device_time is not None and \
-            self.monotonic() - self.device_time <= self.values['device_timeout']
+            self.monotonic() - self.device_time <= self.config.device.timeout
         if self.device_time is not None and not fresh:
             self.counters['stale_events'] += 1
         x1, x2, x3 = self.mapping.step(self.device_position if fresh else None)
@@ -222,7 +222,7 @@ class MasterReferenceNode(TeleopNode):
         """
         values = dict(self.counters)
         values.update(self.loop.summary())
-        values.update(force_feedback_n=self.feedback, trajectory=self.values['trajectory'])
+        values.update(force_feedback_n=self.feedback, trajectory=self.config.trajectory)
         return values
 
 

@@ -30,8 +30,8 @@ plant.
 
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import plant_config
 from pneu_teleop.core.loop_stats import LoopStats
+from pneu_teleop.core.node_configs import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
 from pneu_teleop.interface.stamps import NS_PER_S
@@ -45,6 +45,8 @@ from sensor_msgs.msg import FluidPressure, JointState
 
 MAX_CATCH_UP = 100
 PEER_SETTLE = 0.5
+# lockstep: a state whose command is overdue by this part of lockstep_timeout is re-sent
+RESEND_FRACTION = 0.25
 
 # logged once, when the run begins (tests and users wait for it)
 SAMPLE_ZERO = 'sample 0 published'
@@ -62,10 +64,10 @@ class PlantSimulatorNode(TeleopNode):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.lockstep = self.values['lockstep']
+        self.lockstep = self.run.lockstep
         self.plant = Plant(self.config)
         self.line = DelayLine(max(self.config.delay_steps, 1) + 64)
-        self.loop = LoopStats(self.period, self.values['stats_window'])
+        self.loop = LoopStats(self.period, self.run.stats_window)
         self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0)
         self.k = 0
         self.started = False
@@ -95,7 +97,7 @@ class PlantSimulatorNode(TeleopNode):
         """
         Take new physical parameters; the state, tissue and delay sequence carry over.
 
-        :param config: the new :class:`~pneu_teleop.core.config.PlantConfig`
+        :param config: the new :class:`~pneu_teleop.core.node_configs.PlantConfig`
         """
         plant = Plant(config)
         plant.x1, plant.x2 = self.plant.x1, self.plant.x2
@@ -111,7 +113,7 @@ class PlantSimulatorNode(TeleopNode):
         Even matched, a reliable path may need a moment before the first sample is safe.
         """
         # matched endpoints, not merely discovered ones (nor ghosts of killed processes)
-        present = (self.state_pub.get_subscription_count() >= self.values['wait_for_subscribers']
+        present = (self.state_pub.get_subscription_count() >= self.config.wait_for_subscribers
                    and self.command_sub.get_publisher_count() >= 1)
         now = self.monotonic()
         if not present:
@@ -192,7 +194,7 @@ class PlantSimulatorNode(TeleopNode):
             if self._peers_ready():
                 self._lockstep_start()
             return
-        resend_after = self.values['lockstep_timeout'] / 4.0
+        resend_after = self.run.lockstep_timeout * RESEND_FRACTION
         if self.monotonic() - self.waiting_since > resend_after:
             self.counters['lockstep_timeouts'] += 1
             self.get_logger().warning(
@@ -234,7 +236,7 @@ class PlantSimulatorNode(TeleopNode):
             applied = self._applied(k)
             self.plant.integrate(k, applied)
             self.k += 1
-            if self.k % self.values['clock_every'] == 0:
+            if self.k % self.config.clock_every == 0:
                 self._publish_clock()
             self._publish_sample(applied)
             self.waiting_since = self.monotonic()

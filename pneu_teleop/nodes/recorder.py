@@ -39,8 +39,8 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from pneu_teleop.bag import format as F
 from pneu_teleop.bag.writer import BagWriter
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import recorder_config
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.core.node_configs import recorder_config
 from pneu_teleop.interface.topics import TOPIC_TYPES
 from pneu_teleop.interface.wire import message_class
 from pneu_teleop.nodes.lifecycle import run_nodes
@@ -130,7 +130,7 @@ class RecorderNode(TeleopNode):
         self.counters.update(received=0, written=0, dropped=0, flushes=0)
         self.received = dict.fromkeys(config.topics, 0)
         self.intakes = {}
-        self.intake_qos = record_qos(self.values['lockstep'])
+        self.intake_qos = record_qos(self.run.lockstep)
         # a second node that no executor spins: its subscriptions are drained by on_drain
         self.intake_node = Node(f'{self.get_name()}_intake', namespace=self.get_namespace(),
                                 context=self.context, start_parameter_services=False,
@@ -172,7 +172,7 @@ class RecorderNode(TeleopNode):
         run = {'package': 'pneu_teleop', 'package_version': F.package_version(),
                'host': socket.gethostname(), 'start_time': now.isoformat(),
                'start_time_ns': str(time.time_ns()),
-               'mode': 'lockstep' if self.values['lockstep'] else 'realtime',
+               'mode': 'lockstep' if self.run.lockstep else 'realtime',
                'ros_distro': os.environ.get('ROS_DISTRO', 'jazzy'),
                'python': sys.version.split()[0], 'command_line': ' '.join(argv),
                'parameter_files': ' '.join(files)}

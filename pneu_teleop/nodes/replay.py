@@ -17,8 +17,8 @@ it answers each with the same command as in the run, bit for bit (``test_bag.py`
 from pneu_teleop.bag import format as F
 from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core import parameters as P
-from pneu_teleop.core.config import replay_config
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.core.node_configs import replay_config
 from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.wire import message_class
 from pneu_teleop.nodes.lifecycle import run_nodes
@@ -107,7 +107,7 @@ class ReplayNode(TeleopNode):
             self.started = self.monotonic()
         if self.anchor is None:
             self.anchor = (self.first_log_time, self.started)
-        due = self.anchor[0] + (self.monotonic() - self.anchor[1]) * self.values['rate'] * 1e9
+        due = self.anchor[0] + (self.monotonic() - self.anchor[1]) * self.config.rate * 1e9
         self.bag_time = int(due)
         while self.pending is not None and self.pending.log_time <= due:
             self.publishers_by_topic[self.pending.topic].publish(self.pending.data)

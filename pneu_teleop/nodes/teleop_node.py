@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pneu_teleop.core import parameters as P
 from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.core.node_configs import run_settings
 from pneu_teleop.interface.stamps import to_ns
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
@@ -77,7 +78,8 @@ class TeleopNode(Node):
         self._declare()
         self.values = self._read_values()
         self.config = self.build(self.values)
-        self.period = self.values['sample_period']
+        self.run = run_settings(self.values)
+        self.period = self.run.sample_period
         self.period_ns = to_ns(self.period)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.counters = {'rejected_inputs': 0, 'stale_events': 0}
@@ -143,6 +145,7 @@ class TeleopNode(Node):
                 changes[name] = [float(v) for v in value]
         self.values = {**self.values, **changes}
         self.config = self.build(self.values)
+        self.run = run_settings(self.values)
         self.apply(self.config)
         self.get_logger().info(
             'parameters changed: ' + ', '.join(f'{k}={v!r}' for k, v in changes.items()))
