@@ -25,6 +25,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core.config import parameter_file_text
 from pneu_teleop.core.parameters import NODES
+from pneu_teleop.interface.qos import MATCH_SETTLE_S
 from pneu_teleop.interface.stamps import to_ns
 from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
@@ -45,6 +46,12 @@ GRACE = 8.0
 STOP_FIRST = ('plant_simulator',)
 STOP_LAST = ('recorder',)
 RECORDER_MODULE = 'pneu_teleop.nodes.recorder'
+
+
+# a lockstep run may take this many times its simulated duration (a loaded machine)
+LOCKSTEP_SLOWDOWN = 20
+# after the run, wait past one /diagnostics period (1 s), so every node's last figures arrive
+LAST_DIAGNOSTICS_S = 1.2
 
 
 class GraphError(RuntimeError):
@@ -92,7 +99,7 @@ class Observer:
         self.ready_since = None
         self.state_codec, self.pressure_codec = StateCodec(), PressureCodec()
         self.wrench_codec = WrenchCodec()
-        self.codec = WindowCodec(1, 1)
+        self.window_codec = WindowCodec(1, 1)
         self.qos = qos = record_qos(lockstep)
         self.recorded = [
             node.create_subscription(FluidPressure, TOPICS['command'], self._on_command,
@@ -112,8 +119,6 @@ class Observer:
         self.recorded.append(node.create_subscription(
             WrenchStamped, TOPICS['force'], self._wrench_into(self.forces), qos, raw=True))
 
-    SETTLE = 0.3
-
     def poll_ready(self):
         """
         Subscribe to the state once every other recorded subscription is matched.
@@ -132,7 +137,7 @@ class Observer:
         if all(subscription.get_publisher_count() >= 1 for subscription in self.recorded):
             now = time.monotonic()
             self.ready_since = self.ready_since or now
-            if now - self.ready_since >= self.SETTLE:
+            if now - self.ready_since >= MATCH_SETTLE_S:
                 self.state_subscription = self.node.create_subscription(
                     JointState, TOPICS['state'], self._on_state, self.qos, raw=True)
         else:
@@ -159,7 +164,7 @@ class Observer:
             self.command_log.append((time.monotonic(), decoded[1], decoded[0]))
 
     def _on_reference(self, data):
-        decoded = self.codec.decode(data)
+        decoded = self.window_codec.decode(data)
         if decoded is not None:
             self.references.append((decoded[0], list(decoded[1])))
 
@@ -301,8 +306,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
                     progress(len(observer.commands), samples)
                 return bool(observer.commands) and \
                     max(observer.commands) >= (samples - 1) * period_ns
-            wait_for(executor, processes, work, finished, startup_timeout + 20 * duration,
-                     f'{samples} lockstep samples')
+            wait_for(executor, processes, work, finished,
+                     startup_timeout + LOCKSTEP_SLOWDOWN * duration, f'{samples} lockstep samples')
         else:
             end = time.monotonic() + duration
             wait_for(executor, processes, work, lambda: time.monotonic() >= end,
@@ -313,7 +318,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
                for name, p in processes.items()
                if cpu_start[name] is not None and cpu_seconds(p.pid) is not None}
         cpu['observer'] = 100.0 * (time.process_time() - own_start) / elapsed
-        last_diagnostics = time.monotonic() + 1.2
+        last_diagnostics = time.monotonic() + LAST_DIAGNOSTICS_S
         wait_for(executor, processes, work, lambda: time.monotonic() >= last_diagnostics,
                  5.0, 'diagnostics')
     finally:

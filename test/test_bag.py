@@ -13,6 +13,7 @@ Bags without a graph: the layout, round trips, recovery of every truncation, off
 """
 
 import errno
+import json
 import pathlib
 import random
 import time
@@ -20,7 +21,7 @@ import time
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.analysis import analyze
 from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.bag.recover import recover
@@ -52,9 +53,9 @@ TOPICS = {
 def write_synthetic(path, samples, flush_every=None, on_flush=None):
     """Write `samples` messages per topic; return [(topic, data, log, publish, seq)]."""
     writer = BagWriter(path, chunk_size=1 << 20)
-    writer.add_metadata(F.RUN_RECORD, {'mode': 'realtime', 'host': 'test'})
+    writer.add_metadata(bag_format.RUN_RECORD, {'mode': 'realtime', 'host': 'test'})
     for topic, (type_name, _) in TOPICS.items():
-        writer.add_topic(topic, type_name, [F.qos_profile(depth=1000)])
+        writer.add_topic(topic, type_name, [bag_format.qos_profile(depth=1000)])
     written = []
     for k in range(samples):
         for topic, (_, encode) in TOPICS.items():
@@ -90,7 +91,8 @@ def test_bag_layout_opens_with_every_reader(tmp_path):
     for channel in bag.summary.channels.values():
         assert channel.message_encoding == 'cdr'
         assert yaml.safe_load(channel.metadata['offered_qos_profiles'])[0]['depth'] == 1000
-        assert channel.metadata['topic_type_hash'] == F.type_hash(bag.topics[channel.topic])
+        assert channel.metadata['topic_type_hash'] == \
+            bag_format.type_hash(bag.topics[channel.topic])
     # byte for byte, in file order, with times and sequence numbers
     scanned = [(r.topic, r.data, r.log_time, r.publish_time, r.sequence) for r in bag.scan()]
     assert scanned == written
@@ -114,7 +116,7 @@ def test_bag_layout_opens_with_every_reader(tmp_path):
 
 def test_a_bag_is_never_overwritten(tmp_path):
     (tmp_path / 'bag').mkdir()
-    with pytest.raises(F.BagExistsError, match='never overwritten'):
+    with pytest.raises(bag_format.BagExistsError, match='never overwritten'):
         BagWriter(tmp_path / 'bag')
 
 
@@ -151,7 +153,7 @@ def test_every_truncation_recovers_an_exact_prefix(tmp_path):
     assert recover(tmp_path / f'cut{len(cuts) - 1}').already_valid
     (tmp_path / 'other').mkdir()
     (tmp_path / 'other' / 'other_0.mcap').write_bytes(b'not a bag')
-    with pytest.raises(F.BagError, match='not an MCAP file'):
+    with pytest.raises(bag_format.BagError, match='not an MCAP file'):
         recover(tmp_path / 'other')
 
 
@@ -190,7 +192,7 @@ def test_analyze_outputs(tmp_path, capsys):
     lines = table.read_text().splitlines()
     assert lines[0].startswith('time,stamp_ns,x1_ref,x1') and len(lines) == 3001
     assert main(['analyze', str(bag_dir), '--json']) == 0
-    assert '"transparency"' in capsys.readouterr().out
+    assert {'metrics', 'transparency'} <= set(json.loads(capsys.readouterr().out))
     assert main(['compare', str(bag_dir), str(other)]) == 0
     text = capsys.readouterr().out
     assert 'adaptive_predictive' in text and 'predictive' in text and 'rmse_mm' in text
@@ -382,6 +384,6 @@ def test_bag_type_hashes_equal_what_rclpy_reports(context):
         for topic, type_name in TOPIC_TYPES.items():
             node.create_publisher(message_class(type_name), f'/hash_probe{topic}', 10)
             (info,) = node.get_publishers_info_by_topic(f'/hash_probe{topic}')
-            assert str(info.topic_type_hash) == F.type_hash(type_name), type_name
+            assert str(info.topic_type_hash) == bag_format.type_hash(type_name), type_name
     finally:
         node.destroy_node()

@@ -10,7 +10,6 @@ import pathlib
 import subprocess
 import sys
 import threading
-import time
 from types import SimpleNamespace
 
 from geometry_msgs.msg import WrenchStamped
@@ -52,10 +51,7 @@ class Spinner:
     def call(self, client, request, timeout=5.0):
         assert client.wait_for_service(timeout_sec=timeout)
         future = client.call_async(request)
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            assert time.monotonic() < deadline, 'service call timed out'
-            time.sleep(0.005)
+        wait_until(future.done, timeout, 'the service call')
         return future.result()
 
     def stop(self):
@@ -476,8 +472,7 @@ def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
     """SCHED_FIFO on every thread, the middleware's included (issue: samples lost under load)."""
     import os
     import signal
-    sys.path.insert(0, str(ROOT / 'test'))
-    from _waiting import log_says, wait_until
+    from _waiting import log_says
     log = tmp_path / 'reflector.log'
     with open(log, 'w') as stream:
         process = subprocess.Popen(

@@ -192,7 +192,11 @@ def test_replaying_a_bag_into_a_controller_re_runs_it(lockstep_bag, tmp_path):
         wait_for(executor, {'controller': controller}, tmp_path,
                  lambda: replay.poll() is not None and len(watcher.commands) >= len(recorded),
                  120.0, 'every sample answered')
-        time.sleep(0.5)  # the recorder's last drain and flush
+        # the recorder has taken every answer too (its receive counter on /diagnostics)
+        wait_for(executor, {'controller': controller, 'recorder': recorder}, tmp_path,
+                 lambda: watcher.diagnostics.get('recorder', {}).get(
+                     'received /slave/pressure_command', 0) >= len(recorded),
+                 10.0, 'the recorder to take every answer')
     finally:
         codes = stop_processes({'controller': controller, 'recorder': recorder,
                                 'replay': replay})
@@ -218,7 +222,7 @@ def _change_parameter_later(delay, results):
     from rcl_interfaces.srv import SetParameters
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    time.sleep(delay)
+    time.sleep(delay)  # the moment of the change during the run, not a synchronisation
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node('test_tuner', context=context)

@@ -11,7 +11,7 @@ import pathlib
 import subprocess
 import sys
 
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.core.node_configs import controller_config, run_settings
@@ -40,7 +40,7 @@ class FakeClock:
 
 def make(**values):
     """Return a supervisor built from the parameter table with overrides, and its clock."""
-    resolved = resolve_values({P.CONTROLLER: values}, 'test')[P.CONTROLLER]
+    resolved = resolve_values({param_table.CONTROLLER: values}, 'test')[param_table.CONTROLLER]
     config = controller_config(resolved, 'test')
     settings = SupervisorSettings.from_config(config, run_settings(resolved),
                                               round(resolved['sample_period'] * 1e9))
@@ -477,12 +477,12 @@ def test_reset_with_fresh_inputs_restarts_the_estimator_and_the_history():
 # settings -----------------------------------------------------------------------------------
 def test_settings_are_typed_from_the_parameter_table():
     """Settings: built from the node's resolved values; the defaults are the table's."""
-    resolved = resolve_values({P.CONTROLLER: {'safe_mode': 'hold', 'lockstep': True}},
-                              'test')[P.CONTROLLER]
+    resolved = resolve_values({param_table.CONTROLLER: {'safe_mode': 'hold', 'lockstep': True}},
+                              'test')[param_table.CONTROLLER]
     settings = SupervisorSettings.from_config(controller_config(resolved), run_settings(resolved),
                                               2_000_000)
     assert settings == SupervisorSettings(safe_mode='hold', lockstep=True, period_ns=2_000_000)
-    defaults = resolve_values({P.CONTROLLER: {}}, 'test')[P.CONTROLLER]
+    defaults = resolve_values({param_table.CONTROLLER: {}}, 'test')[param_table.CONTROLLER]
     assert SupervisorSettings.from_config(controller_config(defaults), run_settings(defaults),
                                           1_000_000) == SupervisorSettings()
     with pytest.raises(ValueError, match='safe_mode'):

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core.config import load_scenario, parse_parameter_text
 from pneu_teleop.core.errors import ConfigError
@@ -135,7 +135,7 @@ def parameter_value(value):
 
 
 def _parameter_changes(record):
-    event = F.deserialize(record.data, 'rcl_interfaces/msg/ParameterEvent')
+    event = bag_format.deserialize(record.data, 'rcl_interfaces/msg/ParameterEvent')
     return [{'time_ns': record.log_time, 'stamp_ns': record.publish_time,
              'node': event.node, 'name': parameter.name,
              'value': parameter_value(parameter.value)}
@@ -143,7 +143,7 @@ def _parameter_changes(record):
 
 
 def _diagnostics(record, latest):
-    take_diagnostics(F.deserialize(record.data, 'diagnostic_msgs/msg/DiagnosticArray'),
+    take_diagnostics(bag_format.deserialize(record.data, 'diagnostic_msgs/msg/DiagnosticArray'),
                      latest)
 
 

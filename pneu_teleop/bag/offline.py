@@ -14,7 +14,7 @@ controller's command and estimate, and the reflector's output (the core
 import datetime
 import socket
 
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.writer import BagWriter
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import ForceReflector
@@ -25,7 +25,7 @@ from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, W
 
 
 def _qos():
-    return [F.qos_profile(depth=qos.PUBLISH.depth)]
+    return [bag_format.qos_profile(depth=qos.PUBLISH.depth)]
 
 
 def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
@@ -49,13 +49,13 @@ def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
     area = scenario.plant.piston_area
     writer = BagWriter(bag_dir)
     now = datetime.datetime.now(datetime.timezone.utc)
-    writer.add_metadata(F.RUN_RECORD, {
-        'package': 'pneu_teleop', 'package_version': F.package_version(),
+    writer.add_metadata(bag_format.RUN_RECORD, {
+        'package': 'pneu_teleop', 'package_version': bag_format.package_version(),
         'host': socket.gethostname(), 'start_time': now.isoformat(), 'mode': 'offline',
         'ros_distro': 'jazzy', 'command_line': 'pneu-teleop simulate --record',
         'parameter_files': scenario.source})
-    writer.add_metadata(F.SCENARIO_RECORD, {'parameters.yaml': parameter_text,
-                                            'path': scenario.source})
+    writer.add_metadata(bag_format.SCENARIO_RECORD,
+                        {'parameters.yaml': parameter_text, 'path': scenario.source})
     names = ('reference', 'state', 'force', 'command', 'estimate', 'feedback')
     for name in names:
         writer.add_topic(TOPICS[name], TOPIC_TYPES[TOPICS[name]], _qos())

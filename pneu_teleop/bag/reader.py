@@ -14,7 +14,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.recover import find_mcap
 import yaml
 
@@ -41,7 +41,7 @@ class Bag:
     def __init__(self, path):
         self.mcap_path = find_mcap(path)
         self.path = self.mcap_path.parent
-        meta = self.path / F.METADATA_FILE
+        meta = self.path / bag_format.METADATA_FILE
         self.metadata = None
         if meta.exists():
             document = yaml.safe_load(meta.read_text(encoding='utf-8')) or {}
@@ -53,24 +53,24 @@ class Bag:
                 self.summary = reader.get_summary()
                 self.records = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         except (McapError, struct.error, ValueError, KeyError) as error:
-            raise F.BagError(f'{self.mcap_path}: not a finished MCAP file ({error}); '
-                             f'a killed recording is repaired by "pneu-teleop recover"') \
-                from error
+            raise bag_format.BagError(
+                f'{self.mcap_path}: not a finished MCAP file ({error}); a killed recording is '
+                f'repaired by "pneu-teleop recover"') from error
         if self.summary is None:
-            raise F.BagError(f'{self.mcap_path}: no summary section; a killed recording is '
-                             f'repaired by "pneu-teleop recover"')
+            raise bag_format.BagError(f'{self.mcap_path}: no summary section; a killed '
+                                      f'recording is repaired by "pneu-teleop recover"')
         self.topics = {channel.topic: self.summary.schemas[channel.schema_id].name
                        for channel in self.summary.channels.values()}
 
     @property
     def run(self):
         """Return this package's run record ({} for a bag from elsewhere)."""
-        return self.records.get(F.RUN_RECORD, {})
+        return self.records.get(bag_format.RUN_RECORD, {})
 
     @property
     def scenario_text(self):
         """Return the scenario's parameter file as recorded, or ``None``."""
-        return self.records.get(F.SCENARIO_RECORD, {}).get('parameters.yaml')
+        return self.records.get(bag_format.SCENARIO_RECORD, {}).get('parameters.yaml')
 
     def statistics_counts(self):
         """
@@ -134,5 +134,5 @@ def open_bag(path):
     """
     path = pathlib.Path(path)
     if not path.exists():
-        raise F.BagError(f'{path}: no such bag')
+        raise bag_format.BagError(f'{path}: no such bag')
     return Bag(path)

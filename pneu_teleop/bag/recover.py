@@ -20,7 +20,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk, CRCValidationError
 from mcap.writer import CompressionType, Writer
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 import yaml
 
 MAGIC = b'\x89MCAP0\r\n'
@@ -70,7 +70,7 @@ def scan_file(path):
         scan.stop_reason = f'file ends inside the magic bytes ({len(data)} bytes)'
         return scan
     if data[:len(MAGIC)] != MAGIC:
-        raise F.BagError(f'{path}: not an MCAP file (no magic bytes)')
+        raise bag_format.BagError(f'{path}: not an MCAP file (no magic bytes)')
     offset = len(MAGIC)
     scan.kept_bytes = offset
     while True:
@@ -142,13 +142,13 @@ def find_mcap(bag):
     bag = pathlib.Path(bag)
     if bag.is_file():
         return bag
-    candidate = bag / F.bag_file_name(bag)
+    candidate = bag / bag_format.bag_file_name(bag)
     if candidate.is_file():
         return candidate
     found = sorted(bag.glob('*.mcap'))
     if len(found) == 1:
         return found[0]
-    raise F.BagError(f'{bag}: no bag here (expected {candidate.name})')
+    raise bag_format.BagError(f'{bag}: no bag here (expected {candidate.name})')
 
 
 def recover(bag):
@@ -170,21 +170,21 @@ def recover(bag):
     last = max((m.log_time for m in scan.messages), default=None)
     report = RecoveryReport(bag_dir, len(scan.messages), counts, scan.kept_bytes, size,
                             stop_reason=scan.stop_reason or 'complete', last_log_time=last)
-    if scan.complete and (bag_dir / F.METADATA_FILE).exists():
+    if scan.complete and (bag_dir / bag_format.METADATA_FILE).exists():
         report.already_valid = True
         return report
     damaged = _aside(mcap_path)
     custom = {'recovered': 'true', 'recovered_messages': str(len(scan.messages)),
               'damaged_file': damaged.name, 'stop_reason': report.stop_reason}
     times = [m.log_time for m in scan.messages]
-    document = F.bag_metadata(mcap_path.name, _topics(scan), counts, min(times, default=None),
-                              max(times, default=0), custom)
+    document = bag_format.bag_metadata(mcap_path.name, _topics(scan), counts,
+                                       min(times, default=None), max(times, default=0), custom)
     partial = mcap_path.with_name(mcap_path.name + '.partial')
     _rewrite(scan, partial, document)
     mcap_path.rename(damaged)
     partial.rename(mcap_path)
     report.damaged_file = damaged
-    F.write_metadata_file(bag_dir, document)
+    bag_format.write_metadata_file(bag_dir, document)
     return report
 
 
@@ -219,8 +219,8 @@ def _rewrite(scan, path, document):
     """Write the scanned records as a complete MCAP file."""
     with open(path, 'wb') as stream:
         writer = Writer(stream, compression=CompressionType.NONE)
-        writer.start(profile=scan.profile or F.PROFILE,
-                     library=f'pneu_teleop {F.package_version()} recover')
+        writer.start(profile=scan.profile or bag_format.PROFILE,
+                     library=f'pneu_teleop {bag_format.package_version()} recover')
         schema_ids, channel_ids = {}, {}
         for schema in scan.schemas.values():
             schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding,
@@ -230,12 +230,12 @@ def _rewrite(scan, path, document):
                 channel.topic, channel.message_encoding,
                 schema_ids.get(channel.schema_id, 0), dict(channel.metadata))
         for record in scan.metadata:
-            if record.name != F.ROSBAG2_RECORD:
+            if record.name != bag_format.ROSBAG2_RECORD:
                 writer.add_metadata(record.name, dict(record.metadata))
         for message in scan.messages:
             if message.channel_id in channel_ids:
                 writer.add_message(channel_ids[message.channel_id], message.log_time,
                                    message.data, message.publish_time, message.sequence)
-        info = F.metadata_text(document['rosbag2_bagfile_information']).strip()
-        writer.add_metadata(F.ROSBAG2_RECORD, {'serialized_metadata': info})
+        info = bag_format.metadata_text(document['rosbag2_bagfile_information']).strip()
+        writer.add_metadata(bag_format.ROSBAG2_RECORD, {'serialized_metadata': info})
         writer.finish()

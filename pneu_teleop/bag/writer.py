@@ -14,7 +14,7 @@ import os
 import pathlib
 
 from mcap.writer import CompressionType, Writer
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 
 COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
                 'lz4': CompressionType.LZ4}
@@ -34,19 +34,19 @@ class BagWriter:
     def __init__(self, bag_dir, chunk_size=1 << 20, compression='none'):
         self.path = pathlib.Path(bag_dir)
         if self.path.exists():
-            raise F.BagExistsError(f'{self.path}: exists; a bag is never overwritten '
-                                   f'(choose another name)')
+            raise bag_format.BagExistsError(f'{self.path}: exists; a bag is never '
+                                            f'overwritten (choose another name)')
         try:
             self.path.mkdir(parents=True)
-            self.file_name = F.bag_file_name(self.path)
+            self.file_name = bag_format.bag_file_name(self.path)
             self._stream = open(self.path / self.file_name, 'xb')
         except OSError as error:
-            raise F.BagError(f'{self.path}: cannot create the bag: {error.strerror}') \
+            raise bag_format.BagError(f'{self.path}: cannot create the bag: {error.strerror}') \
                 from error
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=COMPRESSIONS[compression])
-        self._writer.start(profile=F.PROFILE,
-                           library=f'pneu_teleop {F.package_version()}')
+        self._writer.start(profile=bag_format.PROFILE,
+                           library=f'pneu_teleop {bag_format.package_version()}')
         self._stream.flush()  # the header is on disk before any message can be
         self._schemas = {}
         self.topics = []          # [(name, type, qos)] in channel order
@@ -70,12 +70,12 @@ class BagWriter:
         schema = self._schemas.get(type_name)
         if schema is None:
             schema = self._schemas[type_name] = self._writer.register_schema(
-                name=type_name, encoding=F.SCHEMA_ENCODING,
-                data=F.message_definition(type_name).encode())
+                name=type_name, encoding=bag_format.SCHEMA_ENCODING,
+                data=bag_format.message_definition(type_name).encode())
         channel = self._writer.register_channel(
-            topic=name, message_encoding=F.MESSAGE_ENCODING, schema_id=schema,
-            metadata={'offered_qos_profiles': F.qos_text(qos_profiles),
-                      'topic_type_hash': F.type_hash(type_name)})
+            topic=name, message_encoding=bag_format.MESSAGE_ENCODING, schema_id=schema,
+            metadata={'offered_qos_profiles': bag_format.qos_text(qos_profiles),
+                      'topic_type_hash': bag_format.type_hash(type_name)})
         self.channels[name] = channel
         self.topics.append((name, type_name, list(qos_profiles)))
         self.counts[name] = 0
@@ -120,8 +120,8 @@ class BagWriter:
         :param custom_data: {str: str} for ``custom_data``
         :returns: the rosbag2 metadata dict
         """
-        return F.bag_metadata(self.file_name, self.topics, self.counts, self.start_ns,
-                              self.end_ns, custom_data)
+        return bag_format.bag_metadata(self.file_name, self.topics, self.counts, self.start_ns,
+                                       self.end_ns, custom_data)
 
     def close(self, custom_data=None):
         """
@@ -134,13 +134,13 @@ class BagWriter:
             return None
         self.closed = True
         document = self.document(custom_data)
-        info = F.metadata_text(document['rosbag2_bagfile_information'])
-        self._writer.add_metadata(F.ROSBAG2_RECORD, {'serialized_metadata': info.strip()})
+        info = bag_format.metadata_text(document['rosbag2_bagfile_information'])
+        self._writer.add_metadata(bag_format.ROSBAG2_RECORD, {'serialized_metadata': info.strip()})
         self._writer.finish()
         self._stream.flush()
         os.fsync(self._stream.fileno())
         self._stream.close()
-        F.write_metadata_file(self.path, document)
+        bag_format.write_metadata_file(self.path, document)
         return document
 
     def abandon(self):

@@ -23,7 +23,7 @@ naming the file, the parameter and the rule.
 from dataclasses import dataclass
 import pathlib
 
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core import ros_yaml
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.node_configs import (
@@ -118,13 +118,13 @@ def _flatten(mapping, prefix):
 
 
 def _section_node(section, source):
-    if section == P.SHARED:
-        return P.SHARED
+    if section == param_table.SHARED:
+        return param_table.SHARED
     name = section[1:] if section.startswith('/') else section
-    if name in P.NODES + P.TOOL_NODES:
+    if name in param_table.NODES + param_table.TOOL_NODES:
         return name
     raise ConfigError(f'{source}: unknown node section {section!r} '
-                      f'(known: /**, {", ".join(P.NODES + P.TOOL_NODES)})')
+                      f'(known: /**, {", ".join(param_table.NODES + param_table.TOOL_NODES)})')
 
 
 def parse_override(text):
@@ -161,7 +161,8 @@ def load_scenario(path=None, overrides=(), sections=None):
     source = str(path) if path is not None else '<defaults>'
     if sections is None:
         sections = read_parameter_file(path) if path is not None else {}
-    given = {node: {} for node in (P.SHARED,) + P.NODES + P.TOOL_NODES}
+    given = {node: {} for node in
+             (param_table.SHARED,) + param_table.NODES + param_table.TOOL_NODES}
     for section, params in sections.items():
         given[_section_node(section, source)].update(params)
     return _scenario(_overridden(given, overrides), source)
@@ -193,13 +194,13 @@ def _overridden(given, overrides):
 
 def _as_declared(node, name, value):
     """Let a command-line override write 15 for the double 15.0 (files must be exact)."""
-    nodes = P.NODES if node == P.SHARED else (node,)
-    specs = [P.node_specs(n)[name] for n in nodes if name in P.node_specs(n)]
+    nodes = param_table.NODES if node == param_table.SHARED else (node,)
+    specs = [param_table.node_specs(n)[name] for n in nodes if name in param_table.node_specs(n)]
     if not specs or isinstance(value, bool):
         return value
-    if specs[0].kind == P.DOUBLE and isinstance(value, int):
+    if specs[0].kind == param_table.DOUBLE and isinstance(value, int):
         return float(value)
-    if specs[0].kind == P.DOUBLE_ARRAY and isinstance(value, list):
+    if specs[0].kind == param_table.DOUBLE_ARRAY and isinstance(value, list):
         return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
                 for v in value]
     return value
@@ -221,24 +222,24 @@ def resolve_values(given, source):
     """
     given = {node: {name: value for name, value in params.items() if not ros_owned(name)}
              for node, params in given.items()}
-    shared = given.get(P.SHARED, {})
+    shared = given.get(param_table.SHARED, {})
     _check_shared(shared, source)
     return {node: _resolve_node(node, given.get(node, {}), shared, source)
-            for node in P.NODES + tuple(n for n in P.TOOL_NODES if n in given)}
+            for node in param_table.NODES + tuple(n for n in param_table.TOOL_NODES if n in given)}
 
 
 def _check_shared(shared, source):
-    shared_specs = {spec.name: spec for spec in P.SHARED_PARAMS}
+    shared_specs = {spec.name: spec for spec in param_table.SHARED_PARAMS}
     for name, value in shared.items():
-        if not any(name in P.node_specs(node) for node in P.NODES):
+        if not any(name in param_table.node_specs(node) for node in param_table.NODES):
             raise ConfigError(f'{source}: /**.{name}: unknown parameter')
         if name in shared_specs:
-            _checked(shared_specs[name], value, source, P.SHARED)
+            _checked(shared_specs[name], value, source, param_table.SHARED)
 
 
 def _resolve_node(node, own, shared, source):
     """One node's values: its own, else the shared ones (``/**``), else the table's."""
-    specs = P.node_specs(node)
+    specs = param_table.node_specs(node)
     for name in own:
         if name not in specs:
             raise ConfigError(f'{source}: {node}.{name}: unknown parameter '
@@ -249,7 +250,7 @@ def _resolve_node(node, own, shared, source):
         if name in own:
             resolved[name] = _checked(spec, own[name], source, node)
         elif name in shared:
-            resolved[name] = _checked(spec, shared[name], source, P.SHARED)
+            resolved[name] = _checked(spec, shared[name], source, param_table.SHARED)
         elif spec.default_from:
             following.append(spec)
         else:
@@ -294,14 +295,14 @@ def scenario_from_values(values, given, source=''):
     :returns: a :class:`Scenario`
     :raises ConfigError: when a rule that spans parameters is broken
     """
-    periods = {values[node]['sample_period'] for node in P.NODES}
+    periods = {values[node]['sample_period'] for node in param_table.NODES}
     if len(periods) != 1:
         raise ConfigError(f'{source}: sample_period: must be the same for every node, '
                           f'got {sorted(periods)} (set it once under /**)')
-    controller = controller_config(values[P.CONTROLLER], source)
-    plant = plant_config(values[P.PLANT], source)
-    reference = reference_config(values[P.MASTER], source)
-    reflector = reflector_config(values[P.REFLECTOR], source)
+    controller = controller_config(values[param_table.CONTROLLER], source)
+    plant = plant_config(values[param_table.PLANT], source)
+    reference = reference_config(values[param_table.MASTER], source)
+    reflector = reflector_config(values[param_table.REFLECTOR], source)
     warnings = tuple(stability_advisories(controller.c1, controller.delay_steps,
                                           controller.sample_period))
     return Scenario(controller, plant, reference, reflector, values, given, warnings, source)
@@ -321,7 +322,7 @@ def parameter_file_text(scenario, extra=None, node_extra=None):
     node_extra = node_extra or {}
     for section, params in scenario.given.items():
         merged = dict(params)
-        if section == P.SHARED:
+        if section == param_table.SHARED:
             merged.update(extra)
         merged.update(node_extra.get(section, {}))
         if merged:
@@ -329,7 +330,7 @@ def parameter_file_text(scenario, extra=None, node_extra=None):
     for section, params in node_extra.items():
         if section not in document and params:
             document[section] = {'ros__parameters': _nested(params)}
-    document.setdefault(P.SHARED, {'ros__parameters': _nested(extra)})
+    document.setdefault(param_table.SHARED, {'ros__parameters': _nested(extra)})
     return ros_yaml.dump(document)
 
 

@@ -8,14 +8,14 @@ rules that span parameters and raises :class:`ConfigError` naming the parameter 
 
 from dataclasses import dataclass, field
 
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.stability import stability_violations
 
 
 def _default(node: str, name: str):
     """Return a parameter's default from the table (lists as tuples: the configs are frozen)."""
-    spec = P.node_specs(node)[name]
+    spec = param_table.node_specs(node)[name]
     if spec.default_from:
         return _default(node, spec.default_from)
     return tuple(spec.default) if isinstance(spec.default, list) else spec.default
@@ -25,23 +25,23 @@ def _default(node: str, name: str):
 class ControllerConfig:
     """Slave controller settings (DESIGN section 4, ``controller``)."""
 
-    mode: str = _default(P.CONTROLLER, 'mode')
-    delay_steps: int = _default(P.CONTROLLER, 'delay_steps')
-    c1: float = _default(P.CONTROLLER, 'c1')
-    c2: float = _default(P.CONTROLLER, 'c2')
-    c3: float = _default(P.CONTROLLER, 'c3')
-    damping: float = _default(P.CONTROLLER, 'damping')
-    mass: float = _default(P.CONTROLLER, 'mass')
-    piston_area: float = _default(P.CONTROLLER, 'piston_area')
-    known_disturbance: float = _default(P.CONTROLLER, 'known_disturbance')
-    predictor_inputs: str = _default(P.CONTROLLER, 'predictor_inputs')
-    pressure_min: float = _default(P.CONTROLLER, 'pressure_min')
-    pressure_max: float = _default(P.CONTROLLER, 'pressure_max')
-    mode_switch_blend: float = _default(P.CONTROLLER, 'mode_switch_blend')
-    safe_mode: str = _default(P.CONTROLLER, 'safe_mode')
-    state_timeout: float = _default(P.CONTROLLER, 'state_timeout')
-    reference_timeout: float = _default(P.CONTROLLER, 'reference_timeout')
-    sample_period: float = _default(P.CONTROLLER, 'sample_period')
+    mode: str = _default(param_table.CONTROLLER, 'mode')
+    delay_steps: int = _default(param_table.CONTROLLER, 'delay_steps')
+    c1: float = _default(param_table.CONTROLLER, 'c1')
+    c2: float = _default(param_table.CONTROLLER, 'c2')
+    c3: float = _default(param_table.CONTROLLER, 'c3')
+    damping: float = _default(param_table.CONTROLLER, 'damping')
+    mass: float = _default(param_table.CONTROLLER, 'mass')
+    piston_area: float = _default(param_table.CONTROLLER, 'piston_area')
+    known_disturbance: float = _default(param_table.CONTROLLER, 'known_disturbance')
+    predictor_inputs: str = _default(param_table.CONTROLLER, 'predictor_inputs')
+    pressure_min: float = _default(param_table.CONTROLLER, 'pressure_min')
+    pressure_max: float = _default(param_table.CONTROLLER, 'pressure_max')
+    mode_switch_blend: float = _default(param_table.CONTROLLER, 'mode_switch_blend')
+    safe_mode: str = _default(param_table.CONTROLLER, 'safe_mode')
+    state_timeout: float = _default(param_table.CONTROLLER, 'state_timeout')
+    reference_timeout: float = _default(param_table.CONTROLLER, 'reference_timeout')
+    sample_period: float = _default(param_table.CONTROLLER, 'sample_period')
 
 
 @dataclass(frozen=True)
@@ -52,18 +52,19 @@ class DisturbanceConfig:
     The layer tuples are all of one length (the number of tissue layers).
     """
 
-    offset: float = _default(P.PLANT, 'disturbance.offset')
-    stiffness: float = _default(P.PLANT, 'disturbance.stiffness')
-    damping: float = _default(P.PLANT, 'disturbance.damping')
-    square_amplitude: float = _default(P.PLANT, 'disturbance.square_amplitude')
-    square_frequency: float = _default(P.PLANT, 'disturbance.square_frequency')
-    layer_depths: tuple = _default(P.PLANT, 'disturbance.layer_depths')
-    layer_stiffness: tuple = _default(P.PLANT, 'disturbance.layer_stiffness')
-    layer_puncture_force: tuple = _default(P.PLANT, 'disturbance.layer_puncture_force')
-    layer_cutting_force: tuple = _default(P.PLANT, 'disturbance.layer_cutting_force')
-    layer_friction: tuple = _default(P.PLANT, 'disturbance.layer_friction')
-    layer_viscous_friction: tuple = _default(P.PLANT, 'disturbance.layer_viscous_friction')
-    friction_velocity: float = _default(P.PLANT, 'disturbance.friction_velocity')
+    offset: float = _default(param_table.PLANT, 'disturbance.offset')
+    stiffness: float = _default(param_table.PLANT, 'disturbance.stiffness')
+    damping: float = _default(param_table.PLANT, 'disturbance.damping')
+    square_amplitude: float = _default(param_table.PLANT, 'disturbance.square_amplitude')
+    square_frequency: float = _default(param_table.PLANT, 'disturbance.square_frequency')
+    layer_depths: tuple = _default(param_table.PLANT, 'disturbance.layer_depths')
+    layer_stiffness: tuple = _default(param_table.PLANT, 'disturbance.layer_stiffness')
+    layer_puncture_force: tuple = _default(param_table.PLANT, 'disturbance.layer_puncture_force')
+    layer_cutting_force: tuple = _default(param_table.PLANT, 'disturbance.layer_cutting_force')
+    layer_friction: tuple = _default(param_table.PLANT, 'disturbance.layer_friction')
+    layer_viscous_friction: tuple = _default(param_table.PLANT,
+                                             'disturbance.layer_viscous_friction')
+    friction_velocity: float = _default(param_table.PLANT, 'disturbance.friction_velocity')
 
     @property
     def layer_count(self):
@@ -75,19 +76,19 @@ class DisturbanceConfig:
 class PlantConfig:
     """Delayed-pressure actuator simulator settings (``plant_simulator``)."""
 
-    mass: float = _default(P.PLANT, 'mass')
-    damping: float = _default(P.PLANT, 'damping')
-    piston_area: float = _default(P.PLANT, 'piston_area')
-    delay_steps: int = _default(P.PLANT, 'delay_steps')
-    delay_mode: str = _default(P.PLANT, 'delay_mode')
-    delay_min_steps: int = _default(P.PLANT, 'delay_min_steps')
-    seed: int = _default(P.PLANT, 'seed')
-    integration_step: float = _default(P.PLANT, 'integration_step')
+    mass: float = _default(param_table.PLANT, 'mass')
+    damping: float = _default(param_table.PLANT, 'damping')
+    piston_area: float = _default(param_table.PLANT, 'piston_area')
+    delay_steps: int = _default(param_table.PLANT, 'delay_steps')
+    delay_mode: str = _default(param_table.PLANT, 'delay_mode')
+    delay_min_steps: int = _default(param_table.PLANT, 'delay_min_steps')
+    seed: int = _default(param_table.PLANT, 'seed')
+    integration_step: float = _default(param_table.PLANT, 'integration_step')
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
-    wait_for_subscribers: int = _default(P.PLANT, 'wait_for_subscribers')
-    clock_every: int = _default(P.PLANT, 'clock_every')
-    lockstep: bool = _default(P.PLANT, 'lockstep')
-    sample_period: float = _default(P.PLANT, 'sample_period')
+    wait_for_subscribers: int = _default(param_table.PLANT, 'wait_for_subscribers')
+    clock_every: int = _default(param_table.PLANT, 'clock_every')
+    lockstep: bool = _default(param_table.PLANT, 'lockstep')
+    sample_period: float = _default(param_table.PLANT, 'sample_period')
 
     @property
     def substeps(self):
@@ -99,32 +100,32 @@ class PlantConfig:
 class DeviceConfig:
     """The master device mode's settings (``trajectory: device``)."""
 
-    topic: str = _default(P.MASTER, 'device_topic')
-    force_topic: str = _default(P.MASTER, 'device_force_topic')
-    joint: str = _default(P.MASTER, 'device_joint')
-    motion_scale: float = _default(P.MASTER, 'motion_scale')
-    offset: float = _default(P.MASTER, 'device_offset')
-    workspace_min: float = _default(P.MASTER, 'workspace_min')
-    workspace_max: float = _default(P.MASTER, 'workspace_max')
-    velocity_limit: float = _default(P.MASTER, 'velocity_limit')
-    timeout: float = _default(P.MASTER, 'device_timeout')
+    topic: str = _default(param_table.MASTER, 'device_topic')
+    force_topic: str = _default(param_table.MASTER, 'device_force_topic')
+    joint: str = _default(param_table.MASTER, 'device_joint')
+    motion_scale: float = _default(param_table.MASTER, 'motion_scale')
+    offset: float = _default(param_table.MASTER, 'device_offset')
+    workspace_min: float = _default(param_table.MASTER, 'workspace_min')
+    workspace_max: float = _default(param_table.MASTER, 'workspace_max')
+    velocity_limit: float = _default(param_table.MASTER, 'velocity_limit')
+    timeout: float = _default(param_table.MASTER, 'device_timeout')
 
 
 @dataclass(frozen=True)
 class ReferenceConfig:
     """Scripted master trajectory settings (``master_reference``)."""
 
-    trajectory: str = _default(P.MASTER, 'trajectory')
-    start_time: float = _default(P.MASTER, 'start_time')
-    amplitude: float = _default(P.MASTER, 'amplitude')
-    velocity: float = _default(P.MASTER, 'velocity')
-    frequency: float = _default(P.MASTER, 'frequency')
-    waypoint_times: tuple = _default(P.MASTER, 'waypoint_times')
-    waypoint_positions: tuple = _default(P.MASTER, 'waypoint_positions')
-    duration: float = _default(P.MASTER, 'duration')
-    preview_steps: int = _default(P.MASTER, 'preview_steps')
-    feedforward: bool = _default(P.MASTER, 'feedforward')
-    sample_period: float = _default(P.MASTER, 'sample_period')
+    trajectory: str = _default(param_table.MASTER, 'trajectory')
+    start_time: float = _default(param_table.MASTER, 'start_time')
+    amplitude: float = _default(param_table.MASTER, 'amplitude')
+    velocity: float = _default(param_table.MASTER, 'velocity')
+    frequency: float = _default(param_table.MASTER, 'frequency')
+    waypoint_times: tuple = _default(param_table.MASTER, 'waypoint_times')
+    waypoint_positions: tuple = _default(param_table.MASTER, 'waypoint_positions')
+    duration: float = _default(param_table.MASTER, 'duration')
+    preview_steps: int = _default(param_table.MASTER, 'preview_steps')
+    feedforward: bool = _default(param_table.MASTER, 'feedforward')
+    sample_period: float = _default(param_table.MASTER, 'sample_period')
     device: DeviceConfig = field(default_factory=DeviceConfig)
 
     @property
@@ -137,25 +138,25 @@ class ReferenceConfig:
 class ReflectorConfig:
     """Force-feedback settings (``force_reflector``)."""
 
-    source: str = _default(P.REFLECTOR, 'source')
-    force_scale: float = _default(P.REFLECTOR, 'force_scale')
-    cutoff_frequency: float = _default(P.REFLECTOR, 'cutoff_frequency')
-    force_limit: float = _default(P.REFLECTOR, 'force_limit')
-    rate_limit: float = _default(P.REFLECTOR, 'rate_limit')
-    timeout: float = _default(P.REFLECTOR, 'timeout')
-    sample_period: float = _default(P.REFLECTOR, 'sample_period')
+    source: str = _default(param_table.REFLECTOR, 'source')
+    force_scale: float = _default(param_table.REFLECTOR, 'force_scale')
+    cutoff_frequency: float = _default(param_table.REFLECTOR, 'cutoff_frequency')
+    force_limit: float = _default(param_table.REFLECTOR, 'force_limit')
+    rate_limit: float = _default(param_table.REFLECTOR, 'rate_limit')
+    timeout: float = _default(param_table.REFLECTOR, 'timeout')
+    sample_period: float = _default(param_table.REFLECTOR, 'sample_period')
 
 
 @dataclass(frozen=True)
 class RunSettings:
     """What every node reads beside its own settings: the shared run parameters (``/**``)."""
 
-    sample_period: float = _default(P.CONTROLLER, 'sample_period')
-    lockstep: bool = _default(P.CONTROLLER, 'lockstep')
-    lockstep_timeout: float = _default(P.CONTROLLER, 'lockstep_timeout')
-    stats_window: int = _default(P.CONTROLLER, 'stats_window')
-    executor: str = _default(P.CONTROLLER, 'executor')
-    realtime_priority: int = _default(P.CONTROLLER, 'realtime_priority')
+    sample_period: float = _default(param_table.CONTROLLER, 'sample_period')
+    lockstep: bool = _default(param_table.CONTROLLER, 'lockstep')
+    lockstep_timeout: float = _default(param_table.CONTROLLER, 'lockstep_timeout')
+    stats_window: int = _default(param_table.CONTROLLER, 'stats_window')
+    executor: str = _default(param_table.CONTROLLER, 'executor')
+    realtime_priority: int = _default(param_table.CONTROLLER, 'realtime_priority')
 
 
 def run_settings(node_values: dict) -> RunSettings:

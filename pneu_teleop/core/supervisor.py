@@ -2,7 +2,7 @@
 The slave controller's supervision: which command answers which state, and when to be safe.
 
 A pure state machine around :class:`~pneu_teleop.core.controllers.Controller` (DESIGN
-section 1, issue 3); the ``controller`` node decodes messages, calls it and publishes what it
+sections 1, 3 and 4); the ``controller`` node decodes messages, calls it and publishes what it
 returns. Time comes from an injected clock (monotonic seconds), so every rule is testable
 without waiting.
 

@@ -30,6 +30,12 @@ RECORD = Qos(depth=10000)     # readers that must see every sample: 10 s
 LOCKSTEP = Qos(depth=20000)   # lockstep: 20 s, every sample, in stamp order
 
 
+# Seconds to wait, once an endpoint is matched, before its first sample counts on it: even
+# matched, a reliable path may need a moment before the first sample is safe. One figure for
+# every "matched, then wait" gate: the plant's start, the recorder's and the observer's.
+MATCH_SETTLE_S = 0.5
+
+
 def publish_qos(lockstep: bool) -> Qos:
     """
     Return the QoS of a control-topic writer.

@@ -7,7 +7,7 @@ staleness rules, the fault latch and the safe command are
 decodes the raw inputs (``wire`` codecs), hands them to it, publishes the commands it
 returns (each with its state's stamp) and times the loop.
 
-Safety (DESIGN, issue 3), on top of the supervisor's rules:
+Safety (DESIGN sections 3 and 4), on top of the supervisor's rules:
 
 - a malformed state or reference is dropped and counted (``rejected_inputs``), never used;
 - a newly latched fault is logged at ERROR, shows on ``/diagnostics`` (ERROR) and stays until
@@ -20,7 +20,7 @@ Safety (DESIGN, issue 3), on top of the supervisor's rules:
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import controller_config
 from pneu_teleop.core.supervisor import (
@@ -42,7 +42,7 @@ class ControllerNode(TeleopNode):
     :param kwargs: passed to :class:`rclpy.node.Node`
     """
 
-    NODE = P.CONTROLLER
+    NODE = param_table.CONTROLLER
     BUILDER = staticmethod(controller_config)
 
     def __init__(self, **kwargs):
@@ -52,7 +52,7 @@ class ControllerNode(TeleopNode):
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.state_codec = StateCodec()
         # raw: decoded by WindowCodec, ten times faster than rclpy message objects
-        self.codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
+        self.window_codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
         self.pressure_codec = PressureCodec()
         self.wrench_codec = WrenchCodec()
         writers = publish_qos(self.lockstep)
@@ -95,7 +95,7 @@ class ControllerNode(TeleopNode):
 
         :param data: CDR bytes of a ``trajectory_msgs/JointTrajectory``
         """
-        decoded = self.decode(self.codec, data)
+        decoded = self.decode(self.window_codec, data)
         if decoded is not None:
             started = self.monotonic()
             self._send(self.supervisor.on_window(decoded[0], decoded[1:]), started)

@@ -13,7 +13,7 @@ and counted. On shutdown it publishes zero force.
 """
 
 from geometry_msgs.msg import WrenchStamped
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import reflector_config
 from pneu_teleop.core.reflector import ForceReflector
@@ -34,7 +34,7 @@ class ForceReflectorNode(TeleopNode):
     :param kwargs: passed to :class:`rclpy.node.Node`
     """
 
-    NODE = P.REFLECTOR
+    NODE = param_table.REFLECTOR
     BUILDER = staticmethod(reflector_config)
 
     def __init__(self, **kwargs):
@@ -43,7 +43,7 @@ class ForceReflectorNode(TeleopNode):
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.last_input_time = None
         self.fading = False
-        self.codec = WrenchCodec()
+        self.wrench_codec = WrenchCodec()
         self.feedback_pub = self.create_publisher(WrenchStamped, TOPICS['feedback'],
                                                   publish_qos(self.run.lockstep))
         self.input = None
@@ -74,7 +74,7 @@ class ForceReflectorNode(TeleopNode):
 
         :param data: CDR bytes of a ``geometry_msgs/WrenchStamped``
         """
-        decoded = self.decode(self.codec, data)
+        decoded = self.decode(self.wrench_codec, data)
         if decoded is not None:
             self.reflect(decoded[0], decoded[1])
 
@@ -109,7 +109,7 @@ class ForceReflectorNode(TeleopNode):
                 self.reflector.reset()
 
     def _publish(self, stamp, force):
-        self.feedback_pub.publish(self.codec.encode(stamp, force, 0.0, 0.0, 0.0, 0.0, 0.0))
+        self.feedback_pub.publish(self.wrench_codec.encode(stamp, force, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def on_shutdown(self):
         """Leave the operator with zero force."""

@@ -24,7 +24,7 @@ device mode it is forwarded to ``device_force_topic``.
 """
 
 from geometry_msgs.msg import WrenchStamped
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import reference_config
 from pneu_teleop.core.reference import Reference
@@ -46,7 +46,7 @@ class MasterReferenceNode(TeleopNode):
     :param kwargs: passed to :class:`rclpy.node.Node`
     """
 
-    NODE = P.MASTER
+    NODE = param_table.MASTER
     BUILDER = staticmethod(reference_config)
 
     def __init__(self, **kwargs):
@@ -63,7 +63,7 @@ class MasterReferenceNode(TeleopNode):
         if self.device:  # one point, as a message; scripted windows go out as packed CDR
             self.message = JointTrajectory(joint_names=[JOINT], points=[JointTrajectoryPoint(
                 positions=[0.0], velocities=[0.0], accelerations=[0.0])])
-        self.codec = WindowCodec(points, self.period_ns)
+        self.window_codec = WindowCodec(points, self.period_ns)
         self.reference_pub = self.create_publisher(JointTrajectory, TOPICS['reference'],
                                                    publish_qos(self.lockstep))
         self.state_codec = StateCodec()
@@ -108,8 +108,8 @@ class MasterReferenceNode(TeleopNode):
         :param stamp: its stamp (ns)
         """
         at_sample = self.reference.at_sample
-        points = [at_sample(k + i) for i in range(self.codec.points)]
-        self.reference_pub.publish(self.codec.encode(
+        points = [at_sample(k + i) for i in range(self.window_codec.points)]
+        self.reference_pub.publish(self.window_codec.encode(
             stamp, [p[0] for p in points], [p[1] for p in points], [p[2] for p in points]))
         self.published_up_to = k
 

@@ -29,11 +29,12 @@ plant.
 """
 
 from geometry_msgs.msg import WrenchStamped
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
+from pneu_teleop.interface.qos import MATCH_SETTLE_S
 from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WrenchCodec
@@ -44,7 +45,8 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import FluidPressure, JointState
 
 MAX_CATCH_UP = 100
-PEER_SETTLE = 0.5
+# commands kept beyond the delay, so a late or re-sent sample still finds its own
+LINE_SLACK = 64
 # lockstep: a state whose command is overdue by this part of lockstep_timeout is re-sent
 RESEND_FRACTION = 0.25
 
@@ -59,14 +61,14 @@ class PlantSimulatorNode(TeleopNode):
     :param kwargs: passed to :class:`rclpy.node.Node`
     """
 
-    NODE = P.PLANT
+    NODE = param_table.PLANT
     BUILDER = staticmethod(plant_config)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.lockstep = self.run.lockstep
         self.plant = Plant(self.config)
-        self.line = DelayLine(max(self.config.delay_steps, 1) + 64)
+        self.line = DelayLine(max(self.config.delay_steps, 1) + LINE_SLACK)
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0)
         self.k = 0
@@ -108,7 +110,7 @@ class PlantSimulatorNode(TeleopNode):
 
     def _peers_ready(self):
         """
-        Tell whether the peers have been there for PEER_SETTLE seconds.
+        Tell whether the peers have been there for MATCH_SETTLE_S seconds.
 
         Even matched, a reliable path may need a moment before the first sample is safe.
         """
@@ -121,7 +123,7 @@ class PlantSimulatorNode(TeleopNode):
             return False
         if self.peers_since is None:
             self.peers_since = now
-        return now - self.peers_since >= PEER_SETTLE
+        return now - self.peers_since >= MATCH_SETTLE_S
 
     def _stamp(self, k):
         return self.epoch_ns + k * self.period_ns

@@ -36,11 +36,12 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.writer import BagWriter
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.node_configs import recorder_config
+from pneu_teleop.interface.qos import MATCH_SETTLE_S
 from pneu_teleop.interface.topics import TOPIC_TYPES
 from pneu_teleop.interface.wire import message_class
 from pneu_teleop.nodes.lifecycle import run_nodes
@@ -49,7 +50,6 @@ from pneu_teleop.nodes.teleop_node import TeleopNode
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-READY_SETTLE = 0.3
 
 _RELIABILITY = {ReliabilityPolicy.RELIABLE: 'reliable',
                 ReliabilityPolicy.BEST_EFFORT: 'best_effort'}
@@ -121,7 +121,7 @@ class RecorderNode(TeleopNode):
     :param kwargs: passed to :class:`rclpy.node.Node`
     """
 
-    NODE = P.RECORDER
+    NODE = param_table.RECORDER
     BUILDER = staticmethod(recorder_config)
 
     def __init__(self, argv=None, **kwargs):
@@ -144,9 +144,9 @@ class RecorderNode(TeleopNode):
         self.writer = None
         try:
             self.writer = BagWriter(self.output, config.chunk_size, config.compression)
-        except F.BagExistsError as error:
+        except bag_format.BagExistsError as error:
             raise ConfigError(f'recorder.output: {error}') from None
-        except F.BagError as error:
+        except bag_format.BagError as error:
             self._fail(str(error))
         if self.writer is not None:
             self._write_run_metadata(argv if argv is not None else sys.argv)
@@ -169,16 +169,16 @@ class RecorderNode(TeleopNode):
             except OSError as error:
                 self.get_logger().warning(f'cannot store parameter file {path}: '
                                           f'{error.strerror}')
-        run = {'package': 'pneu_teleop', 'package_version': F.package_version(),
+        run = {'package': 'pneu_teleop', 'package_version': bag_format.package_version(),
                'host': socket.gethostname(), 'start_time': now.isoformat(),
                'start_time_ns': str(time.time_ns()),
                'mode': 'lockstep' if self.run.lockstep else 'realtime',
                'ros_distro': os.environ.get('ROS_DISTRO', 'jazzy'),
                'python': sys.version.split()[0], 'command_line': ' '.join(argv),
                'parameter_files': ' '.join(files)}
-        self._guard(self.writer.add_metadata, F.RUN_RECORD, run)
+        self._guard(self.writer.add_metadata, bag_format.RUN_RECORD, run)
         if texts and self.writer is not None:
-            self._guard(self.writer.add_metadata, F.SCENARIO_RECORD,
+            self._guard(self.writer.add_metadata, bag_format.SCENARIO_RECORD,
                         {'parameters.yaml': '\n'.join(texts), 'path': ' '.join(files)})
 
     def _type_of(self, topic):
@@ -207,7 +207,7 @@ class RecorderNode(TeleopNode):
         """
         Tell whether to subscribe to ``start_topic`` now.
 
-        Once every other topic has had a matched publisher for ``READY_SETTLE``, or after
+        Once every other topic has had a matched publisher for ``MATCH_SETTLE_S``, or after
         ``start_timeout`` (with a warning naming the topics still without a publisher).
         """
         others = [t for t in self.config.topics if t != self.config.start_topic]
@@ -216,7 +216,7 @@ class RecorderNode(TeleopNode):
         now = self.monotonic()
         self.ready_since = None if missing else (self.ready_since or now)
         if not missing:
-            return now - self.ready_since >= READY_SETTLE
+            return now - self.ready_since >= MATCH_SETTLE_S
         if now - self.started_at < self.config.start_timeout:
             return False
         self.get_logger().warning(f'start_timeout: recording {self.config.start_topic} '
@@ -275,7 +275,7 @@ class RecorderNode(TeleopNode):
         profiles = []
         for info in self.get_publishers_info_by_topic(intake.topic):
             qos = info.qos_profile
-            profiles.append(F.qos_profile(
+            profiles.append(bag_format.qos_profile(
                 reliability=_RELIABILITY.get(qos.reliability, 'reliable'),
                 durability=_DURABILITY.get(qos.durability, 'volatile'),
                 history=_HISTORY.get(qos.history, 'unknown'), depth=qos.depth))
@@ -345,7 +345,7 @@ class RecorderNode(TeleopNode):
         custom.update({name: str(value) for name, value in self.counters.items()})
         custom['bag'] = self.output
         writer = self.writer
-        if self._guard(writer.add_metadata, F.RECORDER_RECORD, custom) and \
+        if self._guard(writer.add_metadata, bag_format.RECORDER_RECORD, custom) and \
                 self._guard(writer.close, custom):
             self.get_logger().info(
                 f'closed {self.output}: {self.counters["written"]} messages '

@@ -14,9 +14,9 @@ Replaying ``/master/reference`` and ``/slave/joint_states`` of a lockstep bag in
 it answers each with the same command as in the run, bit for bit (``test_bag.py``).
 """
 
-from pneu_teleop.bag import format as F
+from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.reader import open_bag
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.node_configs import replay_config
 from pneu_teleop.interface.stamps import NS_PER_S
@@ -37,7 +37,7 @@ class ReplayNode(TeleopNode):
     :param kwargs: passed to :class:`rclpy.node.Node`
     """
 
-    NODE = P.REPLAY
+    NODE = param_table.REPLAY
     BUILDER = staticmethod(replay_config)
 
     def __init__(self, **kwargs):
@@ -45,7 +45,7 @@ class ReplayNode(TeleopNode):
         config = self.config
         try:
             self.bag = open_bag(config.bag)
-        except F.BagError as error:
+        except bag_format.BagError as error:
             raise ConfigError(f'replay.bag: {error}') from None
         topics = list(config.topics) or [t for t in self.bag.topics if t not in SKIPPED]
         unknown = [t for t in topics if t not in self.bag.topics]

@@ -11,7 +11,7 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pneu_teleop.core import parameters as P
+from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.node_configs import run_settings
@@ -25,12 +25,12 @@ from rclpy.exceptions import (
 from rclpy.node import Node
 
 _KINDS = {
-    P.DOUBLE: ParameterType.PARAMETER_DOUBLE,
-    P.INTEGER: ParameterType.PARAMETER_INTEGER,
-    P.BOOL: ParameterType.PARAMETER_BOOL,
-    P.STRING: ParameterType.PARAMETER_STRING,
-    P.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
-    P.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
+    param_table.DOUBLE: ParameterType.PARAMETER_DOUBLE,
+    param_table.INTEGER: ParameterType.PARAMETER_INTEGER,
+    param_table.BOOL: ParameterType.PARAMETER_BOOL,
+    param_table.STRING: ParameterType.PARAMETER_STRING,
+    param_table.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    param_table.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
 }
 
 
@@ -47,11 +47,11 @@ def descriptor(spec):
         name=spec.name, type=_KINDS[spec.kind], description=spec.description + unit,
         additional_constraints=rule, read_only=spec.read_only,
         # an empty list would be typed BYTE_ARRAY; the callback enforces the element type
-        dynamic_typing=spec.kind in (P.DOUBLE_ARRAY, P.STRING_ARRAY))
-    if spec.kind == P.DOUBLE and not (math.isinf(spec.low) and math.isinf(spec.high)):
+        dynamic_typing=spec.kind in (param_table.DOUBLE_ARRAY, param_table.STRING_ARRAY))
+    if spec.kind == param_table.DOUBLE and not (math.isinf(spec.low) and math.isinf(spec.high)):
         result.floating_point_range = [
             FloatingPointRange(from_value=spec.low, to_value=spec.high, step=0.0)]
-    elif spec.kind == P.INTEGER and not (math.isinf(spec.low) and math.isinf(spec.high)):
+    elif spec.kind == param_table.INTEGER and not (math.isinf(spec.low) and math.isinf(spec.high)):
         result.integer_range = [IntegerRange(
             from_value=int(spec.low) if math.isfinite(spec.low) else -2 ** 63,
             to_value=int(spec.high) if math.isfinite(spec.high) else 2 ** 63 - 1, step=1)]
@@ -74,7 +74,7 @@ class TeleopNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE, **kwargs)
-        self.specs = P.node_specs(self.NODE)
+        self.specs = param_table.node_specs(self.NODE)
         self._declare()
         self.values = self._read_values()
         self.config = self.build(self.values)
@@ -121,7 +121,7 @@ class TeleopNode(Node):
             if spec is None:
                 continue  # not ours (use_sim_time, qos overrides, ...): never rejected here
             value = parameter.value
-            if spec.kind == P.DOUBLE_ARRAY and isinstance(value, (list, tuple)):
+            if spec.kind == param_table.DOUBLE_ARRAY and isinstance(value, (list, tuple)):
                 value = list(value)
             try:
                 changes[parameter.name] = spec.check(value)
@@ -141,7 +141,7 @@ class TeleopNode(Node):
         if not changes:
             return
         for name, value in changes.items():
-            if self.specs[name].kind == P.DOUBLE_ARRAY:
+            if self.specs[name].kind == param_table.DOUBLE_ARRAY:
                 changes[name] = [float(v) for v in value]
         self.values = {**self.values, **changes}
         self.config = self.build(self.values)
