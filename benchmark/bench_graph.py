@@ -26,7 +26,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pneu_teleop.core.config import load_scenario  # noqa: E402
-from pneu_teleop.graph_run import cpu_seconds, run_graph  # noqa: E402
+from pneu_teleop.graph_run import run_graph  # noqa: E402
+from pneu_teleop.processes import cpu_seconds  # noqa: E402
 
 STATS = 10 ** 6
 

@@ -33,9 +33,10 @@ from pneu_teleop.bag.analysis import analyze  # noqa: E402
 from pneu_teleop.bag.recover import recover  # noqa: E402
 from pneu_teleop.bag.writer import BagWriter  # noqa: E402
 from pneu_teleop.core.config import load_scenario  # noqa: E402
-from pneu_teleop.graph_run import run_graph, start_process, stop_processes  # noqa: E402
+from pneu_teleop.graph_run import run_graph  # noqa: E402
 from pneu_teleop.interface.topics import TOPICS  # noqa: E402
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec  # noqa
+from pneu_teleop.processes import start_process, stop_processes  # noqa: E402
 from _waiting import log_says, wait_until  # noqa: E402, I100
 
 SINE = ['master_reference.trajectory=sine', 'master_reference.amplitude=0.01',

@@ -276,6 +276,12 @@ def cmd_run(args, out):
                    'metrics_source': run.metrics_source}, out, indent=2)
         out.write('\n')
         return 0
+    _print_run(run, timing, args, out)
+    return 0
+
+
+def _print_run(run, timing, args, out):
+    """Print a graph run's metrics, loop timing, speed and CPU."""
     out.write(f'metrics (from {run.metrics_source}):\n')
     _print_metrics(run.metrics, out)
     if run.missing:
@@ -295,7 +301,6 @@ def cmd_run(args, out):
                   f'"pneu-teleop analyze {args.record}" for more)\n')
     if args.plot:
         out.write(f'plot: {args.plot}\n')
-    return 0
 
 
 TIMING_KEYS = ('rate_hz', 'period_error_p99_ms', 'overruns', 'ticks_skipped',

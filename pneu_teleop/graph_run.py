@@ -15,7 +15,6 @@ killed and its Fast DDS shared-memory files are cleaned.
 import os
 import pathlib
 import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -30,6 +29,7 @@ from pneu_teleop.interface.stamps import to_ns
 from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.nodes.qos import record_qos
+from pneu_teleop.processes import cpu_seconds, start_process, stop_processes
 from pneu_teleop.runs import (  # noqa: F401 GraphRun re-exported
     assemble, GraphRun, RunSamples, take_diagnostics)
 import rclpy
@@ -40,11 +40,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 MODULES = {name: f'pneu_teleop.nodes.{name}' for name in NODES}
 _NEVER = Future()
-GRACE = 8.0
-# the plant is stopped first, so the other nodes are not flooded while they shut down;
-# the recorder last, so it has every message the others published on their way out
-STOP_FIRST = ('plant_simulator',)
-STOP_LAST = ('recorder',)
 RECORDER_MODULE = 'pneu_teleop.nodes.recorder'
 
 
@@ -172,73 +167,6 @@ class Observer:
         take_diagnostics(message, self.diagnostics)
 
 
-def start_process(command, log_path, env):
-    log = open(log_path, 'w', encoding='utf-8')
-    try:
-        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                start_new_session=True)
-    finally:
-        log.close()
-
-
-def cpu_seconds(pid):
-    """
-    Return the CPU time (user + system, all threads) a process has used.
-
-    :param pid: the process id
-    :returns: seconds, or ``None`` when it is gone
-    """
-    try:
-        fields = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
-def stop_processes(processes):
-    """
-    Stop child processes: SIGINT, a grace period, then SIGKILL and a shared-memory clean-up.
-
-    :param processes: {name: Popen}
-    :returns: {name: exit code}
-    """
-    first = [name for name in STOP_FIRST if name in processes]
-    last = [name for name in STOP_LAST if name in processes]
-    middle = [name for name in processes if name not in first + last]
-    for group in (first, middle):
-        for name in group:
-            if processes[name].poll() is None:
-                os.killpg(processes[name].pid, signal.SIGINT)
-        for name in group:
-            try:
-                processes[name].wait(timeout=GRACE / 2)
-            except subprocess.TimeoutExpired:
-                pass
-    for process in processes.values():
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
-    deadline = time.monotonic() + GRACE
-    killed = False
-    for process in processes.values():
-        try:
-            process.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
-            killed = True
-    if killed:
-        clean_shared_memory()
-    return {name: process.returncode for name, process in processes.items()}
-
-
-def clean_shared_memory():
-    """Remove the Fast DDS shared-memory files that killed processes leave in /dev/shm."""
-    tool = pathlib.Path(sys.executable).with_name('fastdds')
-    if tool.exists():
-        subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, check=False,
-                       timeout=30)
-
-
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
               progress=None, record=None, observe_forces=False):
@@ -262,20 +190,10 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :raises GraphError: when the graph does not start or does not finish in time
     """
     duration = scenario.reference.duration if duration is None else duration
-    samples = round(duration / scenario.sample_period)
     work = pathlib.Path(log_dir or tempfile.mkdtemp(prefix='pneu_teleop_run_'))
     work.mkdir(parents=True, exist_ok=True)
-    params_file = work / 'scenario.yaml'
-    subscribers = (3 if lockstep else 2) + (1 if record else 0)
-    extra = {'lockstep': lockstep, 'use_sim_time': lockstep,
-             'wait_for_subscribers': subscribers}
-    extra.update(extra_parameters or {})
-    node_parameters = {name: dict(values) for name, values in (node_parameters or {}).items()}
-    if record:
-        record = pathlib.Path(record).absolute()
-        node_parameters.setdefault('recorder', {}).update(
-            output=str(record), scenario_file=str(params_file))
-    write_parameter_file(scenario, params_file, extra, node_parameters)
+    params_file, record = _write_parameters(scenario, work, lockstep, record, extra_parameters,
+                                            node_parameters)
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     ros_args = ['--ros-args', '--params-file', str(params_file)]
@@ -295,32 +213,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
                                             work / f'{name}.log', env)
         wait_for(executor, processes, work, lambda: observer.poll_ready() and observer.states,
                  startup_timeout, 'the first state')
-        cpu_start = {name: cpu_seconds(p.pid) for name, p in processes.items()}
-        own_start = time.process_time()
-        wall_start = time.monotonic()
-        if lockstep:
-            period_ns = to_ns(scenario.sample_period)
-
-            def finished():
-                if progress is not None:
-                    progress(len(observer.commands), samples)
-                return bool(observer.commands) and \
-                    max(observer.commands) >= (samples - 1) * period_ns
-            wait_for(executor, processes, work, finished,
-                     startup_timeout + LOCKSTEP_SLOWDOWN * duration, f'{samples} lockstep samples')
-        else:
-            end = time.monotonic() + duration
-            wait_for(executor, processes, work, lambda: time.monotonic() >= end,
-                     duration + 10.0, 'the end of the run')
-        elapsed = time.monotonic() - wall_start
-        speed = samples * scenario.sample_period / elapsed if lockstep else None
-        cpu = {name: 100.0 * (cpu_seconds(p.pid) - cpu_start[name]) / elapsed
-               for name, p in processes.items()
-               if cpu_start[name] is not None and cpu_seconds(p.pid) is not None}
-        cpu['observer'] = 100.0 * (time.process_time() - own_start) / elapsed
-        last_diagnostics = time.monotonic() + LAST_DIAGNOSTICS_S
-        wait_for(executor, processes, work, lambda: time.monotonic() >= last_diagnostics,
-                 5.0, 'diagnostics')
+        speed, cpu = _observe(executor, processes, work, observer, scenario, lockstep, duration,
+                              startup_timeout, progress)
     finally:
         codes = stop_processes(processes)
         executor.shutdown()
@@ -336,6 +230,55 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     run.cpu_percent = cpu
     run.speed = speed
     return run
+
+
+def _write_parameters(scenario, work, lockstep, record, extra_parameters, node_parameters):
+    """Write the run's one parameter file; return it and the bag directory (absolute)."""
+    params_file = work / 'scenario.yaml'
+    subscribers = (3 if lockstep else 2) + (1 if record else 0)
+    extra = {'lockstep': lockstep, 'use_sim_time': lockstep,
+             'wait_for_subscribers': subscribers}
+    extra.update(extra_parameters or {})
+    node_parameters = {name: dict(values) for name, values in (node_parameters or {}).items()}
+    if record:
+        record = pathlib.Path(record).absolute()
+        node_parameters.setdefault('recorder', {}).update(
+            output=str(record), scenario_file=str(params_file))
+    write_parameter_file(scenario, params_file, extra, node_parameters)
+    return params_file, record
+
+
+def _observe(executor, processes, work, observer, scenario, lockstep, duration,
+             startup_timeout, progress):
+    """Observe the running graph to its end; return (lockstep speed or None, CPU %)."""
+    samples = round(duration / scenario.sample_period)
+    cpu_start = {name: cpu_seconds(p.pid) for name, p in processes.items()}
+    own_start = time.process_time()
+    wall_start = time.monotonic()
+    if lockstep:
+        period_ns = to_ns(scenario.sample_period)
+
+        def finished():
+            if progress is not None:
+                progress(len(observer.commands), samples)
+            return bool(observer.commands) and \
+                max(observer.commands) >= (samples - 1) * period_ns
+        wait_for(executor, processes, work, finished,
+                 startup_timeout + LOCKSTEP_SLOWDOWN * duration, f'{samples} lockstep samples')
+    else:
+        end = time.monotonic() + duration
+        wait_for(executor, processes, work, lambda: time.monotonic() >= end,
+                 duration + 10.0, 'the end of the run')
+    elapsed = time.monotonic() - wall_start
+    speed = samples * scenario.sample_period / elapsed if lockstep else None
+    cpu = {name: 100.0 * (cpu_seconds(p.pid) - cpu_start[name]) / elapsed
+           for name, p in processes.items()
+           if cpu_start[name] is not None and cpu_seconds(p.pid) is not None}
+    cpu['observer'] = 100.0 * (time.process_time() - own_start) / elapsed
+    last_diagnostics = time.monotonic() + LAST_DIAGNOSTICS_S
+    wait_for(executor, processes, work, lambda: time.monotonic() >= last_diagnostics,
+             5.0, 'diagnostics')
+    return speed, cpu
 
 
 class _Interrupted:

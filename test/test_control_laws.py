@@ -181,7 +181,10 @@ def test_mode_switch_is_bumpless_and_keeps_the_estimator():
     after = controller.compute(0.002, 0.001, refs)
     assert after == pytest.approx(before, abs=1e-12)  # no jump at the switching sample
     assert controller.config.mode == 'adaptive'
-    assert controller.d_hat != 0.0 and d_hat != 0.0  # carried over, not reset
+    # carried over, not reset: one update (Eq. 16, y_1 = u_k in adaptive) from the old d_hat
+    assert d_hat != 0.0
+    assert controller.d_hat == estimator_update(controller.config, after, d_hat, 0.001)
+    assert controller.d_hat != estimator_update(controller.config, after, 0.0, 0.001)
     hard = Controller(replace(gains, mode_switch_blend=0.0))
     for _ in range(10):
         hard.compute(0.002, 0.001, refs)

@@ -21,10 +21,9 @@ import time
 import numpy as np
 from pneu_teleop.core.config import load_scenario, with_overrides
 from pneu_teleop.core.simulation import simulate
-from pneu_teleop.graph_run import (
-    clean_shared_memory, MODULES, Observer, run_graph, start_process, stop_processes,
-    wait_for, write_parameter_file)
+from pneu_teleop.graph_run import MODULES, Observer, run_graph, wait_for, write_parameter_file
 from pneu_teleop.nodes.plant_simulator import SAMPLE_ZERO
+from pneu_teleop.processes import clean_shared_memory, start_process, stop_processes
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor

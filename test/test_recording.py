@@ -31,8 +31,9 @@ from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.bag.recover import recover
 from pneu_teleop.core.config import load_scenario
 from pneu_teleop.core.simulation import simulate
-from pneu_teleop.graph_run import Observer, run_graph, start_process, stop_processes, wait_for
+from pneu_teleop.graph_run import Observer, run_graph, wait_for
 from pneu_teleop.interface.topics import TOPICS
+from pneu_teleop.processes import start_process, stop_processes
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor

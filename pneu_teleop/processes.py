@@ -1,0 +1,98 @@
+"""
+Child processes of a run: started in sessions of their own, stopped in order, cleaned up.
+
+Every process gets SIGINT (each publishes its safe output on the way out); one that has not
+exited after a grace period is killed, and the Fast DDS shared-memory files it leaves are
+cleaned.
+"""
+
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+GRACE = 8.0
+# the plant is stopped first, so the other nodes are not flooded while they shut down;
+# the recorder last, so it has every message the others published on their way out
+STOP_FIRST = ('plant_simulator',)
+STOP_LAST = ('recorder',)
+
+
+def start_process(command, log_path, env):
+    """
+    Start a child process in a session of its own, its output into a log file.
+
+    :param command: the command line
+    :param log_path: where stdout and stderr go
+    :param env: its environment
+    :returns: the :class:`subprocess.Popen`
+    """
+    log = open(log_path, 'w', encoding='utf-8')
+    try:
+        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+    finally:
+        log.close()
+
+
+def cpu_seconds(pid):
+    """
+    Return the CPU time (user + system, all threads) a process has used.
+
+    :param pid: the process id
+    :returns: seconds, or ``None`` when it is gone
+    """
+    try:
+        fields = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def stop_processes(processes):
+    """
+    Stop child processes: SIGINT, a grace period, then SIGKILL and a shared-memory clean-up.
+
+    :param processes: {name: Popen}
+    :returns: {name: exit code}
+    """
+    first = [name for name in STOP_FIRST if name in processes]
+    last = [name for name in STOP_LAST if name in processes]
+    middle = [name for name in processes if name not in first + last]
+    for group in (first, middle):
+        for name in group:
+            if processes[name].poll() is None:
+                os.killpg(processes[name].pid, signal.SIGINT)
+        for name in group:
+            _exited_within(processes[name], GRACE / 2)
+    for process in processes.values():
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGINT)
+    deadline = time.monotonic() + GRACE
+    killed = False
+    for process in processes.values():
+        if not _exited_within(process, max(0.1, deadline - time.monotonic())):
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+            killed = True
+    if killed:
+        clean_shared_memory()
+    return {name: process.returncode for name, process in processes.items()}
+
+
+def clean_shared_memory():
+    """Remove the Fast DDS shared-memory files that killed processes leave in /dev/shm."""
+    tool = pathlib.Path(sys.executable).with_name('fastdds')
+    if tool.exists():
+        subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, check=False,
+                       timeout=30)
+
+
+def _exited_within(process, seconds):
+    try:
+        process.wait(timeout=seconds)
+    except subprocess.TimeoutExpired:
+        return False
+    return True
