@@ -132,3 +132,12 @@ def test_table_drives_the_readme_reference():
             assert f'`{spec.name}`' in text
     readme = (ROOT / 'README.md').read_text()
     assert text in readme, 'README parameter reference is stale: paste `pneu-teleop params`'
+
+
+def test_broken_stability_conditions_raise_the_specific_error():
+    from pneu_teleop.core.errors import StabilityError
+    with pytest.raises(StabilityError, match=r'c2 T < 1 \(Eq. 10\)'):
+        load_scenario(None, ['controller.c2=1200.0'])
+    with pytest.raises(ConfigError) as caught:  # saturation order: a rule, not stability
+        load_scenario(None, ['controller.pressure_min=3.0', 'controller.pressure_max=1.0'])
+    assert not isinstance(caught.value, StabilityError)

@@ -17,20 +17,6 @@ MODES_WITH_ESTIMATE = ('adaptive', 'adaptive_predictive')
 PREDICTIVE_MODES = ('predictive', 'adaptive_predictive')
 
 
-def sliding_variable(gains, x1, x2, x1_ref, x2_ref):
-    """
-    Return S = c1 (x1D - x1) + (x2D - x2) (Eq. 5).
-
-    :param gains: controller gains
-    :param x1: position (m)
-    :param x2: rate (m/s)
-    :param x1_ref: x1D (m)
-    :param x2_ref: x2D (m/s)
-    :returns: S (m/s)
-    """
-    return gains.c1 * (x1_ref - x1) + (x2_ref - x2)
-
-
 def control_law(gains, x1, x2, x1_ref, x2_ref, x3_ref, force_term):
     """
     Return the sliding-variable law (Eq. 9, general m and A).
@@ -47,7 +33,7 @@ def control_law(gains, x1, x2, x1_ref, x2_ref, x3_ref, force_term):
     :param force_term: the disturbance compensation F (N)
     :returns: the pressure u (Pa)
     """
-    sliding = gains.c1 * (x1_ref - x1) + (x2_ref - x2)
+    sliding = gains.c1 * (x1_ref - x1) + (x2_ref - x2)  # S (Eq. 5)
     mass = gains.mass
     return (force_term + gains.damping * x2 + mass * x3_ref + mass * (gains.c1 * (x2_ref - x2))
             + mass * (gains.c2 * sliding)) / gains.piston_area

@@ -9,7 +9,7 @@ rules that span parameters and raises :class:`ConfigError` naming the parameter 
 from dataclasses import dataclass, field
 
 from pneu_teleop.core import parameters as param_table
-from pneu_teleop.core.errors import ConfigError
+from pneu_teleop.core.errors import ConfigError, StabilityError
 from pneu_teleop.core.stability import stability_violations
 
 
@@ -183,13 +183,14 @@ def controller_config(node_values, source=''):
     :param node_values: the controller's resolved parameters
     :param source: what to name in error messages
     :returns: the configuration
-    :raises ConfigError: a stability condition or the saturation order is broken
+    :raises StabilityError: a stability condition (Eqs. 10, 15, 35) is broken
+    :raises ConfigError: the saturation order is broken
     """
     config = _build(ControllerConfig, node_values)
     problems = stability_violations(config.c1, config.c2, config.c3, config.sample_period)
     if problems:
-        raise ConfigError(f'{source}: controller: gains break the stability condition '
-                          f'{problems[0]}')
+        raise StabilityError(f'{source}: controller: gains break the stability condition '
+                             f'{problems[0]}')
     if not config.pressure_min < config.pressure_max:
         raise ConfigError(f'{source}: controller.pressure_min: pressure_min < pressure_max '
                           f'is required, got {config.pressure_min:g} >= '
