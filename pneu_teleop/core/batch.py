@@ -14,9 +14,11 @@ to the last bit (the test suite checks this).
 import multiprocessing
 import os
 from types import SimpleNamespace
+from typing import Callable
 
 import numpy as np
 
+from pneu_teleop.core.config import Scenario
 from pneu_teleop.core.control_laws import (
     command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
 from pneu_teleop.core.plant import DelaySchedule, PlantArray
@@ -30,7 +32,7 @@ GAIN_NAMES = ('c1', 'c2', 'c3', 'damping', 'mass', 'piston_area', 'known_disturb
 CHUNK = 1024
 
 
-def group_key(scenario):
+def group_key(scenario: Scenario) -> tuple:
     """
     Return what must be equal for two scenarios to be simulated in one vectorised group.
 
@@ -48,7 +50,9 @@ def group_key(scenario):
 PARALLEL_MIN = 64
 
 
-def simulate_batch(scenarios, progress=None, workers=1, trajectories=True):
+def simulate_batch(scenarios: list[Scenario],
+                   progress: Callable[[int, int], None] | None = None, workers: int = 1,
+                   trajectories: bool = True) -> list[SimulationResult]:
     """
     Simulate many scenarios, vectorised.
 

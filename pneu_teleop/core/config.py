@@ -22,6 +22,7 @@ naming the file, the parameter and the rule.
 
 from dataclasses import dataclass
 import pathlib
+from typing import Iterable
 
 from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core import ros_yaml
@@ -53,12 +54,12 @@ class Scenario:
     source: str = ''
 
     @property
-    def sample_period(self):
+    def sample_period(self) -> float:
         """Return the shared sample period T (s)."""
         return self.controller.sample_period
 
 
-def read_parameter_file(path):
+def read_parameter_file(path: str | pathlib.Path) -> dict[str, dict]:
     """
     Read a ROS 2 parameter file into flat per-node sections.
 
@@ -74,7 +75,7 @@ def read_parameter_file(path):
     return parse_parameter_text(text, path)
 
 
-def parse_parameter_text(text, path):
+def parse_parameter_text(text: str, path: str | pathlib.Path) -> dict[str, dict]:
     """
     Parse the text of a ROS 2 parameter file into flat per-node sections.
 
@@ -127,7 +128,7 @@ def _section_node(section, source):
                       f'(known: /**, {", ".join(param_table.NODES + param_table.TOOL_NODES)})')
 
 
-def parse_override(text):
+def parse_override(text: str) -> tuple[str, str, object]:
     """
     Parse a ``--set`` override ``node.param=value`` (``/**.param=value`` for shared values).
 
@@ -147,7 +148,8 @@ def parse_override(text):
     return node, name, value
 
 
-def load_scenario(path=None, overrides=(), sections=None):
+def load_scenario(path: str | pathlib.Path | None = None, overrides: Iterable[str] = (),
+                  sections: dict[str, dict] | None = None) -> Scenario:
     """
     Read, override, validate and resolve a scenario.
 
@@ -168,7 +170,7 @@ def load_scenario(path=None, overrides=(), sections=None):
     return _scenario(_overridden(given, overrides), source)
 
 
-def with_overrides(scenario, overrides):
+def with_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:
     """
     Return a copy of a scenario with ``node.param=value`` overrides applied and re-validated.
 
@@ -211,7 +213,7 @@ def _scenario(given, source):
     return scenario_from_values(values, given, source)
 
 
-def resolve_values(given, source):
+def resolve_values(given: dict[str, dict], source: str) -> dict[str, dict]:
     """
     Check every given value against the table and fill in defaults.
 
@@ -264,7 +266,7 @@ def _resolve_node(node, own, shared, source):
 ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
-def ros_owned(name):
+def ros_owned(name: str) -> bool:
     """
     Tell whether a parameter belongs to rclpy rather than to this package.
 
@@ -285,7 +287,8 @@ def _checked(spec, value, source, node):
         raise ConfigError(f'{source}: {node}.{spec.name}: {error}') from None
 
 
-def scenario_from_values(values, given, source=''):
+def scenario_from_values(values: dict[str, dict], given: dict[str, dict],
+                         source: str = '') -> Scenario:
     """
     Build and cross-check the typed configuration from resolved values.
 
@@ -308,7 +311,8 @@ def scenario_from_values(values, given, source=''):
     return Scenario(controller, plant, reference, reflector, values, given, warnings, source)
 
 
-def parameter_file_text(scenario, extra=None, node_extra=None):
+def parameter_file_text(scenario: Scenario, extra: dict | None = None,
+                        node_extra: dict[str, dict] | None = None) -> str:
     """
     Write a scenario (file and overrides as given) as the text of one ROS 2 parameter file.
 

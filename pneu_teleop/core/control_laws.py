@@ -13,11 +13,27 @@ with ``m = A = 1`` every result equals the printed form exactly (multiplying or 
 1.0 is exact).
 """
 
+from types import SimpleNamespace
+from typing import Callable, Sequence, TYPE_CHECKING, TypeAlias
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from pneu_teleop.core.node_configs import ControllerConfig
+
+# one value, or a numpy array with one element per scenario (the batch engine)
+Number: TypeAlias = 'float | np.ndarray'
+# values by sample: a sequence, or an array of rows (sample, scenario) in the batch engine
+Series: TypeAlias = 'Sequence[float] | np.ndarray'
+# a ControllerConfig, or a namespace with its attributes as arrays (the batch engine)
+Gains: TypeAlias = 'ControllerConfig | SimpleNamespace'
+
 MODES_WITH_ESTIMATE = ('adaptive', 'adaptive_predictive')
 PREDICTIVE_MODES = ('predictive', 'adaptive_predictive')
 
 
-def sliding_variable(gains, x1, x2, x1_ref, x2_ref):
+def sliding_variable(gains: Gains, x1: Number, x2: Number, x1_ref: Number,
+                     x2_ref: Number) -> Number:
     """
     Return S = c1 (x1D - x1) + (x2D - x2) (Eq. 5).
 
@@ -31,7 +47,8 @@ def sliding_variable(gains, x1, x2, x1_ref, x2_ref):
     return gains.c1 * (x1_ref - x1) + (x2_ref - x2)
 
 
-def control_law(gains, x1, x2, x1_ref, x2_ref, x3_ref, force_term):
+def control_law(gains: Gains, x1: Number, x2: Number, x1_ref: Number, x2_ref: Number,
+                x3_ref: Number, force_term: Number) -> Number:
     """
     Return the sliding-variable law (Eq. 9, general m and A).
 
@@ -53,7 +70,7 @@ def control_law(gains, x1, x2, x1_ref, x2_ref, x3_ref, force_term):
             + mass * (gains.c2 * sliding)) / gains.piston_area
 
 
-def disturbance_estimate(gains, d_hat, x2):
+def disturbance_estimate(gains: Gains, d_hat: Number, x2: Number) -> Number:
     """
     Return the I&I estimate d_hat + beta x2 with beta = -c3 m (Eqs. 11, 16).
 
@@ -65,7 +82,7 @@ def disturbance_estimate(gains, d_hat, x2):
     return d_hat - gains.c3 * gains.mass * x2
 
 
-def innovation(gains, pressure, d_hat, x2):
+def innovation(gains: Gains, pressure: Number, d_hat: Number, x2: Number) -> Number:
     """
     Return A y - d_hat + c3 m x2 - b x2, the I&I update's bracket (Eq. 16).
 
@@ -78,7 +95,7 @@ def innovation(gains, pressure, d_hat, x2):
     return gains.piston_area * pressure - d_hat + gains.c3 * gains.mass * x2 - gains.damping * x2
 
 
-def estimator_update(gains, pressure, d_hat, x2):
+def estimator_update(gains: Gains, pressure: Number, d_hat: Number, x2: Number) -> Number:
     """
     Return d_hat+ = d_hat + c3 (A y - d_hat + c3 m x2 - b x2) T (Eq. 16, second line).
 
@@ -91,7 +108,9 @@ def estimator_update(gains, pressure, d_hat, x2):
     return d_hat + gains.c3 * innovation(gains, pressure, d_hat, x2) * gains.sample_period
 
 
-def command(gains, mode, steps, x1, x2, d_hat, refs, issued, saturate):
+def command(gains: Gains, mode: str, steps: int, x1: Number, x2: Number, d_hat: Number,
+            refs: Sequence[Series], issued: 'Sequence[float] | np.ndarray | None',
+            saturate: Callable[[Number], Number]) -> Number:
     """
     Compute u_k for one of the four controllers.
 

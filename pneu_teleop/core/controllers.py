@@ -18,16 +18,18 @@ added to the new law's output and decays with the time constant ``mode_switch_bl
 """
 
 import math
+from typing import Callable, Sequence
 
 from pneu_teleop.core.control_laws import (
     command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
+from pneu_teleop.core.node_configs import ControllerConfig
 from pneu_teleop.core.parameters import MAX_DELAY_STEPS
 
 # A blend offset below this (Pa) is dropped, so the output is the pure law again.
 BLEND_FLOOR = 1e-9
 
 
-def saturation(low, high):
+def saturation(low: float, high: float) -> Callable[[float], float]:
     """
     Return the pressure saturation as a function (the identity when unbounded).
 
@@ -63,14 +65,14 @@ class Controller:
         blend = config.mode_switch_blend
         self._decay = math.exp(-config.sample_period / blend) if blend > 0.0 else 0.0
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget all history: d_hat = 0, commands issued before now are 0."""
         self.d_hat = 0.0
         self.estimate = 0.0
         self._blend = 0.0
         self._history = [0.0] * MAX_DELAY_STEPS
 
-    def configure(self, config):
+    def configure(self, config: ControllerConfig) -> None:
         """
         Schedule a new configuration, applied bumplessly at the next :meth:`compute`.
 
@@ -79,7 +81,7 @@ class Controller:
         self._pending = config
 
     @property
-    def last_command(self):
+    def last_command(self) -> float:
         """Return the last issued command u_{k-1} (0 before the first)."""
         return self._history[-1]
 
@@ -91,7 +93,7 @@ class Controller:
         return command(config, config.mode, steps, x1, x2, self.d_hat, refs, issued,
                        self._saturate)
 
-    def compute(self, x1, x2, refs):
+    def compute(self, x1: float, x2: float, refs: Sequence[Sequence[float]]) -> float:
         """
         Compute u_k from x(t_k) and the reference window; update the estimator.
 

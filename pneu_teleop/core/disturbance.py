@@ -53,7 +53,7 @@ import math
 import numpy as np
 
 
-def square_sign(t, frequency):
+def square_sign(t: float, frequency: float) -> float:
     """
     Return sign(sin(2 pi f t)) from the exact phase, for t >= 0.
 
@@ -67,7 +67,7 @@ def square_sign(t, frequency):
     return 1.0 if phase < 0.5 else -1.0
 
 
-def square_sign_array(t, frequency):
+def square_sign_array(t: float, frequency: np.ndarray) -> np.ndarray:
     """
     Vector form of :func:`square_sign` (identical results element by element).
 
@@ -106,12 +106,12 @@ class Disturbance:
         self.linear_only = self.square_amplitude == 0.0 and self.layer_count == 0
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Restore intact tissue (nothing punctured)."""
         self.punctured = 0
         self.deepest = -math.inf
 
-    def force(self, x1, x2, t):
+    def force(self, x1: float, x2: float, t: float) -> float:
         """
         Evaluate the force for the current puncture state (no state change).
 
@@ -127,7 +127,7 @@ class Disturbance:
             total = total + self.tissue_force(x1, x2)
         return total
 
-    def tissue_force(self, x1, x2):
+    def tissue_force(self, x1: float, x2: float) -> float:
         """
         Evaluate the layered needle model alone (elastic + cutting + friction).
 
@@ -149,7 +149,7 @@ class Disturbance:
                                             + self.viscous_friction[j] * x2)
         return elastic + cutting + friction
 
-    def advance(self, x1):
+    def advance(self, x1: float) -> None:
         """
         Update the puncture state after the tip moved to x1.
 
@@ -206,7 +206,7 @@ class DisturbanceArray:
         self.punctured = np.zeros(count, dtype=np.int64)
         self.deepest = np.full(count, -math.inf)
 
-    def force(self, x1, x2, t):
+    def force(self, x1: np.ndarray, x2: np.ndarray, t: float) -> np.ndarray:
         """
         Evaluate the force of every scenario.
 
@@ -222,7 +222,7 @@ class DisturbanceArray:
             total = total + self.tissue_force(x1, x2)
         return total
 
-    def tissue_force(self, x1, x2):
+    def tissue_force(self, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
         """
         Evaluate the layered needle model alone.
 
@@ -245,7 +245,7 @@ class DisturbanceArray:
             friction = friction + np.where(j < layers, term, 0.0)
         return elastic + cutting + friction
 
-    def advance(self, x1):
+    def advance(self, x1: np.ndarray) -> None:
         """
         Update every scenario's puncture state after the tips moved to x1.
 

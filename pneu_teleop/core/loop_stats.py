@@ -29,7 +29,7 @@ class Histogram:
         self.count = 0
         self.maximum = 0.0
 
-    def add(self, seconds):
+    def add(self, seconds: float) -> None:
         """
         Count one value.
 
@@ -47,7 +47,7 @@ class Histogram:
         if seconds > self.maximum:
             self.maximum = seconds
 
-    def merged(self, other):
+    def merged(self, other: 'Histogram | None') -> np.ndarray:
         """
         Return the counts of this and another histogram, as a numpy array.
 
@@ -60,7 +60,7 @@ class Histogram:
         return counts
 
     @classmethod
-    def centre(cls, index):
+    def centre(cls, index: int) -> float:
         """
         Return the centre of a bin (s).
 
@@ -102,7 +102,7 @@ class LoopStats:
         self.window = window
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget everything."""
         self._current = {name: Histogram() for name in ('error', 'duration', 'latency')}
         self._previous = dict.fromkeys(self._current)
@@ -114,7 +114,7 @@ class LoopStats:
         self.skipped = 0
         self._last = None
 
-    def add_latency(self, seconds):
+    def add_latency(self, seconds: float) -> None:
         """
         Record a latency measured apart from a loop iteration.
 
@@ -128,7 +128,8 @@ class LoopStats:
             histogram = self._rotate(name)
         histogram.add(value)
 
-    def tick(self, now, duration=None, latency=None, skipped=0):
+    def tick(self, now: float, duration: float | None = None, latency: float | None = None,
+             skipped: int = 0) -> None:
         """
         Record one loop iteration.
 
@@ -173,7 +174,7 @@ class LoopStats:
         maximum = max(current.maximum, previous.maximum if previous else 0.0)
         return _histogram_percentiles(counts, percents, maximum), maximum, int(counts.sum())
 
-    def summary(self):
+    def summary(self) -> dict[str, float]:
         """
         Summarise the window.
 

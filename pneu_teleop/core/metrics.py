@@ -15,6 +15,7 @@ Over the samples from the trajectory's ``start_time`` to the end, with e = x1D -
 """
 
 import math
+from typing import Sequence
 
 import numpy as np
 
@@ -23,8 +24,13 @@ METRIC_NAMES = ('stable', 'rmse_mm', 'max_abs_error_mm', 'steady_state_error_mm'
 
 STEADY_STATE_WINDOW = 0.1
 
+# values by sample: a sequence or an array
+Samples = Sequence[float] | np.ndarray
 
-def compute_metrics(time, x1_ref, x1, start_time, trajectory, amplitude, sample_period):
+
+def compute_metrics(time: Samples, x1_ref: Samples, x1: Samples, start_time: float,
+                    trajectory: str, amplitude: float,
+                    sample_period: float) -> dict[str, float | bool | None]:
     """
     Score one run.
 
@@ -65,7 +71,7 @@ def compute_metrics(time, x1_ref, x1, start_time, trajectory, amplitude, sample_
     return metrics
 
 
-def step_metrics(time, x1, amplitude):
+def step_metrics(time: np.ndarray, x1: np.ndarray, amplitude: float) -> dict[str, float | None]:
     """
     Return rise time, settling time and overshoot of a step response.
 
@@ -89,7 +95,7 @@ def step_metrics(time, x1, amplitude):
     return result
 
 
-def format_metric(value, digits=3):
+def format_metric(value: float | bool | None, digits: int = 3) -> str:
     """
     Format a metric value for a table.
 

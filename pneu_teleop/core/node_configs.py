@@ -67,7 +67,7 @@ class DisturbanceConfig:
     friction_velocity: float = _default(param_table.PLANT, 'disturbance.friction_velocity')
 
     @property
-    def layer_count(self):
+    def layer_count(self) -> int:
         """Return the number of tissue layers of the needle model (0: the paper's model)."""
         return len(self.layer_depths)
 
@@ -91,7 +91,7 @@ class PlantConfig:
     sample_period: float = _default(param_table.PLANT, 'sample_period')
 
     @property
-    def substeps(self):
+    def substeps(self) -> int:
         """Return the number of Euler substeps per sample."""
         return round(self.sample_period / self.integration_step)
 
@@ -129,7 +129,7 @@ class ReferenceConfig:
     device: DeviceConfig = field(default_factory=DeviceConfig)
 
     @property
-    def samples(self):
+    def samples(self) -> int:
         """Return the number of samples K of a run (t_k = k T for k = 0 .. K - 1)."""
         return round(self.duration / self.sample_period)
 
@@ -176,7 +176,7 @@ def _build(cls, node_values, **extra):
     return cls(**kwargs)
 
 
-def controller_config(node_values, source=''):
+def controller_config(node_values: dict, source: str = '') -> ControllerConfig:
     """
     Build a :class:`ControllerConfig` and check the rules that span its parameters.
 
@@ -197,7 +197,7 @@ def controller_config(node_values, source=''):
     return config
 
 
-def plant_config(node_values, source=''):
+def plant_config(node_values: dict, source: str = '') -> PlantConfig:
     """
     Build a :class:`PlantConfig` and check the rules that span its parameters.
 
@@ -234,7 +234,7 @@ def plant_config(node_values, source=''):
     return config
 
 
-def reference_config(node_values, source=''):
+def reference_config(node_values: dict, source: str = '') -> ReferenceConfig:
     """
     Build a :class:`ReferenceConfig` and check the rules that span its parameters.
 
@@ -268,7 +268,7 @@ def reference_config(node_values, source=''):
     return config
 
 
-def reflector_config(node_values, source=''):
+def reflector_config(node_values: dict, source: str = '') -> ReflectorConfig:
     """
     Build a :class:`ReflectorConfig` (its rules are all per parameter).
 
@@ -294,7 +294,7 @@ class RecorderConfig:
     scenario_file: str
 
 
-def recorder_config(node_values, source=''):
+def recorder_config(node_values: dict, source: str = '') -> RecorderConfig:
     """
     Build a :class:`RecorderConfig` and check the rules that span its parameters.
 
@@ -335,7 +335,7 @@ class ReplayConfig:
     start_delay: float
 
 
-def replay_config(node_values, source=''):
+def replay_config(node_values: dict, source: str = '') -> ReplayConfig:
     """
     Build a :class:`ReplayConfig`.
 

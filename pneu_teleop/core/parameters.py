@@ -90,7 +90,7 @@ class ParamSpec:
     default_from: str = ''
     allow_infinite: bool = False
 
-    def range_text(self):
+    def range_text(self) -> str:
         """
         Describe the allowed values in words, as the README and error messages show them.
 
@@ -110,7 +110,7 @@ class ParamSpec:
             return ('< ' if self.high_open else '<= ') + _fmt(self.high)
         return ''
 
-    def check(self, value):
+    def check(self, value: object) -> object:
         """
         Check a value against this parameter's type and range.
 
@@ -400,7 +400,7 @@ TABLE = {
 }
 
 
-def node_specs(node):
+def node_specs(node: str) -> dict[str, ParamSpec]:
     """
     Return the parameters a node declares: its own, then the shared ones it does not redefine.
 
@@ -413,7 +413,7 @@ def node_specs(node):
     return specs
 
 
-def markdown_reference():
+def markdown_reference() -> str:
     """
     Render the parameter table as Markdown, for the README.
 

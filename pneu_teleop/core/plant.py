@@ -33,17 +33,17 @@ class DelaySchedule:
         self.seed = config.seed
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Restart the sequence from sample 0."""
         self._rng = np.random.default_rng(self.seed)
         self._blocks = []
 
     @property
-    def max_delay(self):
+    def max_delay(self) -> int:
         """Return the largest delay the schedule can produce."""
         return self.steps
 
-    def delay(self, k):
+    def delay(self, k: int) -> int:
         """
         Return D_k.
 
@@ -57,7 +57,7 @@ class DelaySchedule:
             self._blocks.append(self._rng.integers(self.low, self.steps + 1, size=self.BLOCK))
         return int(self._blocks[block][offset])
 
-    def sequence(self, samples):
+    def sequence(self, samples: int) -> np.ndarray:
         """
         Return D_0 .. D_{samples - 1}.
 
@@ -86,12 +86,12 @@ class DelayLine:
         self.capacity = capacity + 1
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget every command."""
         self._values = [0.0] * self.capacity
         self._samples = [-1] * self.capacity
 
-    def put(self, k, command):
+    def put(self, k: int, command: float) -> None:
         """
         Store the command computed for sample k.
 
@@ -102,7 +102,7 @@ class DelayLine:
         self._values[slot] = command
         self._samples[slot] = k
 
-    def get(self, j):
+    def get(self, j: int) -> float | None:
         """
         Return u_j.
 
@@ -133,14 +133,14 @@ class Plant:
         self.gain = config.integration_step / config.mass
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Return to x1 = x2 = 0 with intact tissue and the delay sequence restarted."""
         self.x1 = 0.0
         self.x2 = 0.0
         self.disturbance.reset()
         self.delays.reset()
 
-    def force(self, k):
+    def force(self, k: int) -> float:
         """
         Return the interaction force at the current state and sample time t_k.
 
@@ -149,7 +149,7 @@ class Plant:
         """
         return self.disturbance.force(self.x1, self.x2, k * self.config.sample_period)
 
-    def integrate(self, k, applied):
+    def integrate(self, k: int, applied: float) -> None:
         """
         Advance from t_k to t_{k+1} with the applied pressure held constant.
 
@@ -206,7 +206,7 @@ class PlantArray:
         self.x1 = np.zeros(len(configs))
         self.x2 = np.zeros(len(configs))
 
-    def force(self, k):
+    def force(self, k: int) -> np.ndarray:
         """
         Return every scenario's interaction force at sample time t_k.
 
@@ -215,7 +215,7 @@ class PlantArray:
         """
         return self.disturbance.force(self.x1, self.x2, k * self.sample_period)
 
-    def integrate(self, k, applied):
+    def integrate(self, k: int, applied: np.ndarray) -> None:
         """
         Advance every scenario from t_k to t_{k+1}.
 

@@ -34,7 +34,7 @@ class Reference:
         self._times = list(config.waypoint_times)
         self._positions = list(config.waypoint_positions)
 
-    def at_sample(self, k):
+    def at_sample(self, k: int) -> tuple[float, float, float]:
         """
         Evaluate the reference at sample k.
 
@@ -72,7 +72,7 @@ class Reference:
         slope = (positions[index] - p_start) / (times[index] - t_start)
         return p_start + slope * (tau - t_start), slope, 0.0
 
-    def table(self, samples):
+    def table(self, samples: int) -> tuple[list[float], list[float], list[float]]:
         """
         Tabulate the reference for samples 0 .. samples - 1.
 
@@ -82,7 +82,7 @@ class Reference:
         points = [self.at_sample(k) for k in range(samples)]
         return ([p[0] for p in points], [p[1] for p in points], [p[2] for p in points])
 
-    def window(self, k, preview_steps):
+    def window(self, k: int, preview_steps: int) -> tuple[list[float], list[float], list[float]]:
         """
         Return the preview window published at sample k.
 

@@ -16,6 +16,8 @@ rejected by the caller and count as absent.
 
 import math
 
+from pneu_teleop.core.node_configs import ReferenceConfig, ReflectorConfig
+
 
 class ForceReflector:
     """
@@ -28,7 +30,7 @@ class ForceReflector:
         self.configure(config)
         self.reset()
 
-    def configure(self, config):
+    def configure(self, config: ReflectorConfig) -> None:
         """
         Apply new settings (the filter and output state carry over).
 
@@ -36,12 +38,12 @@ class ForceReflector:
         """
         self.config = config
 
-    def reset(self):
+    def reset(self) -> None:
         """Return to zero output."""
         self.filtered = 0.0
         self.output = 0.0
 
-    def step(self, force, dt):
+    def step(self, force: float | None, dt: float) -> float:
         """
         Advance by dt with a new input.
 
@@ -75,7 +77,7 @@ class DeviceMapping:
         self.configure(config)
         self.position = None
 
-    def configure(self, config):
+    def configure(self, config: ReferenceConfig) -> None:
         """
         Apply new settings.
 
@@ -90,7 +92,7 @@ class DeviceMapping:
         self.period = config.sample_period
         self.feedforward = config.feedforward
 
-    def step(self, device_position):
+    def step(self, device_position: float | None) -> tuple[float, float, float]:
         """
         Advance one sample.
 

@@ -95,7 +95,8 @@ def _range_error(value, exact):
     return fractions.Fraction(value) != exact
 
 
-def scalar_value(text, quoted=False, tag=None):
+def scalar_value(text: str, quoted: bool = False,
+                 tag: str | None = None) -> bool | int | float | str:
     """
     Type one scalar as rcl's parameter parser does.
 
@@ -117,7 +118,7 @@ def scalar_value(text, quoted=False, tag=None):
     return text
 
 
-def ros_type_name(value):
+def ros_type_name(value: object) -> str:
     """
     Return the ROS 2 parameter type name of a value as read (for messages).
 
@@ -169,7 +170,7 @@ def _key(node):
     return node.value
 
 
-def load(text):
+def load(text: str) -> object:
     """
     Read parameter YAML, typing every scalar as the ROS 2 parser does.
 
@@ -187,7 +188,7 @@ def load(text):
 class _Loader(yaml.SafeLoader):
     """Compose only: a scalar keeps its text and style; only an explicit tag is kept."""
 
-    def resolve(self, kind, value, implicit):
+    def resolve(self, kind: type, value: str | None, implicit: bool | tuple[bool, bool]) -> str:
         if kind is yaml.ScalarNode:
             return PLAIN_TAG
         return super().resolve(kind, value, implicit)
@@ -206,7 +207,7 @@ def _represent_str(dumper, value):
 _Dumper.add_representer(str, _represent_str)
 
 
-def dump(document):
+def dump(document: dict) -> str:
     """
     Write parameter YAML that the ROS 2 parser reads back with the same types.
 

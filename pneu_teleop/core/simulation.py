@@ -17,9 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pneu_teleop.core.config import Scenario
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.metrics import compute_metrics
+from pneu_teleop.core.node_configs import ReferenceConfig
 from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.core.reference import Reference
 
@@ -52,7 +54,7 @@ class Trajectories:
     estimate: np.ndarray
     delay: np.ndarray
 
-    def as_columns(self):
+    def as_columns(self) -> dict[str, np.ndarray]:
         """
         Return the signals as an ordered dict of name -> array.
 
@@ -70,7 +72,7 @@ class SimulationResult:
     metrics: dict
 
 
-def score(scenario, trajectories):
+def score(scenario: Scenario, trajectories: Trajectories) -> dict[str, float | bool | None]:
     """
     Compute the DESIGN section 7 metrics of a run.
 
@@ -84,7 +86,8 @@ def score(scenario, trajectories):
                            reference.sample_period)
 
 
-def reference_table(reference_config, samples):
+def reference_table(reference_config: ReferenceConfig,
+                    samples: int) -> tuple[list[float], list[float], list[float]]:
     """
     Tabulate a scenario's reference for every sample a run and its preview can read.
 
@@ -99,7 +102,7 @@ def reference_table(reference_config, samples):
     return Reference(reference_config).table(samples + reference_config.preview_steps)
 
 
-def simulate(scenario):
+def simulate(scenario: Scenario) -> SimulationResult:
     """
     Run one scenario offline.
 

@@ -14,7 +14,7 @@ Advisory only (warned about, not enforced): ``c1 < 1 / (3 N T)`` for a delay of 
 """
 
 
-def stability_violations(c1, c2, c3, sample_period):
+def stability_violations(c1: float, c2: float, c3: float, sample_period: float) -> list[str]:
     """
     List the enforced conditions that a gain set breaks.
 
@@ -45,7 +45,7 @@ def stability_violations(c1, c2, c3, sample_period):
     return problems
 
 
-def stability_advisories(c1, delay_steps, sample_period):
+def stability_advisories(c1: float, delay_steps: int, sample_period: float) -> list[str]:
     """
     List the advisory conditions a gain set breaks (these are warnings, not errors).
 

@@ -1,5 +1,11 @@
 """Times as integer nanoseconds: ``builtin_interfaces/Time`` stamps, and seconds."""
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
+
 NS_PER_S = 1_000_000_000
 
 
@@ -13,7 +19,7 @@ def to_ns(seconds: float) -> int:
     return round(seconds * NS_PER_S)
 
 
-def stamp_ns(stamp):
+def stamp_ns(stamp: 'Time') -> int:
     """
     Return a ``builtin_interfaces/Time`` as integer nanoseconds.
 
@@ -23,7 +29,7 @@ def stamp_ns(stamp):
     return stamp.sec * NS_PER_S + stamp.nanosec
 
 
-def set_stamp(header, nanoseconds):
+def set_stamp(header: 'Header', nanoseconds: int) -> None:
     """
     Write integer nanoseconds into a header's stamp.
 

@@ -20,15 +20,21 @@ from dataclasses import dataclass
 import functools
 import importlib
 import struct
+from typing import Any, Sequence, TYPE_CHECKING
 
 from pneu_teleop.core.parameters import MAX_DELAY_STEPS
 from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.topics import JOINT
 
+if TYPE_CHECKING:
+    from trajectory_msgs.msg import JointTrajectory
+
 ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
 # a window has preview_steps + 1 points; a longer one is not a reference window
 MAX_WINDOW_POINTS = MAX_DELAY_STEPS + 1
 _SIZES = {'i': 4, 'I': 4, 'd': 8}
+# a decoded window: (stamp ns, x1D, x2D, x3D) with one value per point
+StampedWindow = tuple[int, Sequence[float], Sequence[float], Sequence[float]]
 
 
 @dataclass(frozen=True)
@@ -44,7 +50,7 @@ class Field:
     constant: object = None
 
     @property
-    def size(self):
+    def size(self) -> int:
         """Return the alignment (and size) of a primitive, 1 for bytes."""
         return _SIZES.get(self.code, 1)
 
@@ -82,7 +88,7 @@ class Layout:
                                if f.constant is not None)
         self.template = tuple(0 if f.constant is None else f.constant for f in fields)
 
-    def pack(self, values):
+    def pack(self, values: Sequence[object]) -> bytes:
         """
         Serialise a full list of field values.
 
@@ -91,7 +97,7 @@ class Layout:
         """
         return ENCAPSULATION + self.struct.pack(*values)
 
-    def unpack(self, data):
+    def unpack(self, data: bytes) -> tuple | None:
         """
         Return the fields of bytes of this layout, or ``None`` when they are not.
 
@@ -118,7 +124,7 @@ class FixedCodec:
         self.layout = Layout(HEADER + list(self.FIELDS))
         self._positions = self.layout.values[2:]  # after the stamp's sec and nanosec
 
-    def encode(self, stamp_ns, *values):
+    def encode(self, stamp_ns: int, *values: float) -> bytes:
         """
         Serialise a message.
 
@@ -132,7 +138,7 @@ class FixedCodec:
             fields[position] = value
         return self.layout.pack(fields)
 
-    def decode(self, data):
+    def decode(self, data: bytes) -> tuple[int | float, ...] | None:
         """
         Deserialise a message.
 
@@ -202,7 +208,7 @@ _POINT_CONSTANTS = tuple((i, f.constant) for i, f in enumerate(POINT) if f.const
 
 
 @functools.lru_cache(maxsize=8)
-def window_layout(points):
+def window_layout(points: int) -> Layout:
     """
     Return the layout of a window of a number of points (a few are kept: the graph uses one).
 
@@ -230,7 +236,8 @@ class WindowCodec:
         template[self._first + _NANOSEC::len(POINT)] = [nanosec for _, nanosec in offsets]
         self._template = tuple(template)
 
-    def encode(self, stamp_ns, x1, x2, x3):
+    def encode(self, stamp_ns: int, x1: Sequence[float], x2: Sequence[float],
+               x3: Sequence[float]) -> bytes:
         """
         Serialise a window of :attr:`points` points.
 
@@ -248,7 +255,7 @@ class WindowCodec:
         fields[first + _X3:end:step] = x3
         return self.layout.pack(fields)
 
-    def decode(self, data):
+    def decode(self, data: bytes) -> StampedWindow | None:
         """
         Deserialise a window.
 
@@ -289,7 +296,7 @@ def _prefix_matches(fields):
                if i < len(_WINDOW_PREFIX))
 
 
-def message_class(type_name):
+def message_class(type_name: str) -> type:
     """
     Import the Python class of a message type.
 
@@ -304,7 +311,7 @@ def message_class(type_name):
         raise ValueError(f'message type {type_name!r} is not installed') from error
 
 
-def deserialize(data, type_name):
+def deserialize(data: bytes, type_name: str) -> Any:
     """
     Decode CDR bytes of any layout with rclpy (imported here only: the slow path).
 
@@ -319,7 +326,7 @@ def deserialize(data, type_name):
         return None
 
 
-def window_from_message(message):
+def window_from_message(message: 'JointTrajectory') -> StampedWindow | None:
     """
     Read a reference window from a ``JointTrajectory`` message.
 
