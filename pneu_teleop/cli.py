@@ -94,7 +94,7 @@ def write_trajectories_csv(trajectories, path):
             writer.writerow([repr(float(value)) for value in row])
 
 
-def _print_metrics(metrics, out):
+def print_metrics(metrics, out):
     for name in METRIC_NAMES:
         out.write(f'  {name:24s} {format_metric(metrics[name])}\n')
     if metrics.get('unstable_at_s') is not None:
@@ -117,7 +117,7 @@ def load_scenario_or_bag(path, overrides=()):
     return load_scenario(path, overrides)
 
 
-def _refuse_existing(path):
+def refuse_existing(path):
     if path and pathlib.Path(path).exists():
         raise ConfigError(f'--record {path}: exists; a bag is never overwritten')
 
@@ -131,7 +131,7 @@ def cmd_simulate(args, out):
     :returns: the exit code
     """
     scenario = load_scenario_or_bag(args.file, args.set)
-    _refuse_existing(args.record)
+    refuse_existing(args.record)
     result = simulate(scenario)
     if args.record:
         from pneu_teleop.bag.offline import record_simulation
@@ -154,7 +154,7 @@ def cmd_simulate(args, out):
     out.write(f'{args.file}: {controller.mode}, {reference.trajectory}, '
               f'N = {controller.delay_steps} (plant {scenario.plant.delay_steps}, '
               f'{scenario.plant.delay_mode}), {reference.duration:g} s\n')
-    _print_metrics(result.metrics, out)
+    print_metrics(result.metrics, out)
     for label, path in (('csv', args.csv), ('plot', args.plot), ('bag', args.record)):
         if path:
             out.write(f'  {label:24s} {path}\n')
@@ -234,83 +234,6 @@ def cmd_paper(args, out):
     return 0
 
 
-def cmd_run(args, out):
-    """
-    Start the ROS 2 graph of a scenario, run it, stop it, print metrics and loop timing.
-
-    :param args: parsed arguments
-    :param out: where to print
-    :returns: the exit code
-    """
-    from pneu_teleop.graph_run import GraphError, run_graph
-    scenario = load_scenario(args.file, args.set)
-    _refuse_existing(args.record)
-    layout = 'composed' if args.composed else 'process per node'
-    time_base = 'lockstep' if args.lockstep else 'real time'
-    if not args.json:
-        out.write(f'{args.file}: {scenario.controller.mode}, {scenario.reference.trajectory}, '
-                  f'{time_base}, {layout}\n')
-        out.flush()
-    try:
-        run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
-                        duration=args.duration, log_dir=args.logs, record=args.record,
-                        observe_forces=bool(args.plot))
-    except GraphError as error:
-        raise CommandError(str(error)) from None
-    timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
-              for node, figures in sorted(run.timing.items())}
-    if args.plot:
-        from pneu_teleop.plotting import plot_bag, plot_run
-        title = f'{args.file}: ROS 2 graph, {time_base}, {layout}'
-        if args.record:
-            plot_bag(run, scenario, args.plot, title=title)
-        else:
-            plot_run(run.trajectories(), args.plot, title=title)
-    if args.json:
-        json.dump({'scenario': str(args.file), 'overrides': list(args.set),
-                   'lockstep': args.lockstep, 'composed': args.composed,
-                   'metrics': metrics_json(run.metrics), 'timing': timing,
-                   'samples': int(run.x1.size), 'missing_samples': run.missing,
-                   'lockstep_speed': run.speed, 'cpu_percent': run.cpu_percent,
-                   'exit_codes': run.exit_codes, 'bag': args.record,
-                   'metrics_source': run.metrics_source}, out, indent=2)
-        out.write('\n')
-        return 0
-    _print_run(run, timing, args, out)
-    return 0
-
-
-def _print_run(run, timing, args, out):
-    """Print a graph run's metrics, loop timing, speed and CPU."""
-    out.write(f'metrics (from {run.metrics_source}):\n')
-    _print_metrics(run.metrics, out)
-    if run.missing:
-        out.write(f'  missing samples          {run.missing}\n')
-    out.write('loop timing (from /diagnostics):\n')
-    out.write(f'  {"node":18s} ' + ' '.join(f'{key:>16s}' for key in TIMING_KEYS) + '\n')
-    for node, figures in timing.items():
-        cells = ' '.join(f'{format_metric(_as_float(figures.get(key)), 3):>16s}'
-                         for key in TIMING_KEYS)
-        out.write(f'  {node:18s} {cells}\n')
-    if run.speed is not None:
-        out.write(f'lockstep speed: {run.speed:.2f} simulated s per wall-clock s\n')
-    cpu = ', '.join(f'{name} {value:.0f} %' for name, value in sorted(run.cpu_percent.items()))
-    out.write(f'CPU (of one core): {cpu}\n')
-    if args.record:
-        out.write(f'bag: {args.record} ({run.recorded_messages} messages; '
-                  f'"pneu-teleop analyze {args.record}" for more)\n')
-    if args.plot:
-        out.write(f'plot: {args.plot}\n')
-
-
-TIMING_KEYS = ('rate_hz', 'period_error_p99_ms', 'overruns', 'ticks_skipped',
-               'latency_p50_ms', 'latency_p99_ms')
-
-
-def _as_float(value):
-    return float(value) if isinstance(value, (int, float)) else None
-
-
 def cmd_params(args, out):
     """
     Print the parameter reference.
@@ -366,22 +289,8 @@ def build_parser():
                               help='processes (default: one per CPU)')
     paper_parser.set_defaults(handler=cmd_paper)
 
-    run_parser = verbs.add_parser('run', help='run the ROS 2 graph of a scenario')
-    run_parser.add_argument('file', help='scenario: a ROS 2 parameter file')
-    run_parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=V',
-                            help='override a parameter (repeatable)')
-    run_parser.add_argument('--lockstep', action='store_true',
-                            help='deterministic sim-time run, as fast as the graph goes')
-    run_parser.add_argument('--composed', action='store_true',
-                            help='all nodes in one process (default: one process per node)')
-    run_parser.add_argument('--duration', type=float, metavar='S',
-                            help="seconds to run (default: the scenario's duration)")
-    run_parser.add_argument('--logs', metavar='DIR', help="keep the nodes' logs here")
-    run_parser.add_argument('--plot', metavar='PNG', help='write a figure of the run')
-    run_parser.add_argument('--json', action='store_true', help='print JSON')
-    run_parser.add_argument('--record', metavar='DIR',
-                            help='record the run to this bag; the metrics come from it')
-    run_parser.set_defaults(handler=cmd_run)
+    from pneu_teleop.cli_run import add_parser as add_run_parser
+    add_run_parser(verbs)
 
     from pneu_teleop.cli_bag import add_parsers
     add_parsers(verbs)

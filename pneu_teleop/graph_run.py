@@ -169,7 +169,7 @@ class Observer:
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
-              progress=None, record=None, observe_forces=False):
+              progress=None, record=None, observe_forces=False, started=None):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -186,6 +186,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         the run from the bag
     :param observe_forces: without ``record``, also observe the measured and reflected
         forces (``GraphRun.force``, ``feedback``; NaN otherwise), as plots need
+    :param started: ``None`` or a function called once the first state has arrived
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
@@ -206,6 +207,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     executor = EventsExecutor(context=context)
     executor.add_node(observer.node)
     processes = {}
+    deaths = {}  # real time: nodes that died during the run (the others went on)
     INTERRUPT.install()
     try:
         for name, module in groups.items():
@@ -213,8 +215,10 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
                                             work / f'{name}.log', env)
         wait_for(executor, processes, work, lambda: observer.poll_ready() and observer.states,
                  startup_timeout, 'the first state')
+        if started is not None:
+            started()
         speed, cpu = _observe(executor, processes, work, observer, scenario, lockstep, duration,
-                              startup_timeout, progress)
+                              startup_timeout, progress, deaths)
     finally:
         codes = stop_processes(processes)
         executor.shutdown()
@@ -227,6 +231,7 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         run = _from_bag(record, duration, run, work)
     run.timing = dict(observer.diagnostics)
     run.exit_codes = codes
+    run.deaths = deaths
     run.cpu_percent = cpu
     run.speed = speed
     return run
@@ -249,7 +254,7 @@ def _write_parameters(scenario, work, lockstep, record, extra_parameters, node_p
 
 
 def _observe(executor, processes, work, observer, scenario, lockstep, duration,
-             startup_timeout, progress):
+             startup_timeout, progress, deaths):
     """Observe the running graph to its end; return (lockstep speed or None, CPU %)."""
     samples = round(duration / scenario.sample_period)
     cpu_start = {name: cpu_seconds(p.pid) for name, p in processes.items()}
@@ -268,7 +273,7 @@ def _observe(executor, processes, work, observer, scenario, lockstep, duration,
     else:
         end = time.monotonic() + duration
         wait_for(executor, processes, work, lambda: time.monotonic() >= end,
-                 duration + 10.0, 'the end of the run')
+                 duration + 10.0, 'the end of the run', deaths=deaths)
     elapsed = time.monotonic() - wall_start
     speed = samples * scenario.sample_period / elapsed if lockstep else None
     cpu = {name: 100.0 * (cpu_seconds(p.pid) - cpu_start[name]) / elapsed
@@ -277,7 +282,7 @@ def _observe(executor, processes, work, observer, scenario, lockstep, duration,
     cpu['observer'] = 100.0 * (time.process_time() - own_start) / elapsed
     last_diagnostics = time.monotonic() + LAST_DIAGNOSTICS_S
     wait_for(executor, processes, work, lambda: time.monotonic() >= last_diagnostics,
-             5.0, 'diagnostics')
+             5.0, 'diagnostics', deaths=None if lockstep else deaths)
     return speed, cpu
 
 
@@ -317,16 +322,29 @@ class _Interrupted:
 INTERRUPT = _Interrupted()
 
 
-def wait_for(executor, processes, work, done, timeout, what):
+def wait_for(executor, processes, work, done, timeout, what, deaths=None):
+    """
+    Spin the observer until ``done()``; a node that exits meanwhile is an error.
+
+    :param deaths: when given (a real-time run under way), a node that exits is reported
+        at once on stderr and noted here ({name: exit code}) instead, and the others keep
+        running: on hardware the valve driver goes on when the controller dies
+    :raises GraphError: a node exited (without ``deaths``), or the timeout passed
+    """
     deadline = time.monotonic() + timeout
     while not done():
         INTERRUPT.check()
         for name, process in processes.items():
-            if process.poll() is not None:
-                log = (work / f'{name}.log').read_text(encoding='utf-8', errors='replace')
-                tail = ' | '.join(log.strip().splitlines()[-3:])
+            if process.poll() is None or (deaths is not None and name in deaths):
+                continue
+            log = (work / f'{name}.log').read_text(encoding='utf-8', errors='replace')
+            tail = ' | '.join(log.strip().splitlines()[-3:])
+            if deaths is None:
                 raise GraphError(f'{name} exited with code {process.returncode} while waiting '
                                  f'for {what}: {tail}')
+            deaths[name] = process.returncode
+            sys.stderr.write(f'pneu-teleop: {name} exited with code {process.returncode}; '
+                             f'the other nodes keep running ({tail})\n')
         if time.monotonic() > deadline:
             raise GraphError(f'timed out after {timeout:.0f} s waiting for {what} '
                              f'(logs in {work})')

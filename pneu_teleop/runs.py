@@ -47,6 +47,7 @@ class GraphRun:
     timing: dict
     missing: dict = field(default_factory=dict)
     exit_codes: dict = field(default_factory=dict)
+    deaths: dict = field(default_factory=dict)  # real time: {node: exit code} during the run
     cpu_percent: dict = field(default_factory=dict)
     applied: np.ndarray = None
     force: np.ndarray = None

@@ -11,6 +11,7 @@ Every process a test starts is stopped by it (SIGINT, then SIGKILL and a shared-
 clean-up), and the test checks none is left.
 """
 
+import json
 import os
 import pathlib
 import signal
@@ -19,6 +20,7 @@ import sys
 import time
 
 import numpy as np
+from pneu_teleop.cli_run import RUNNING
 from pneu_teleop.core.config import load_scenario, with_overrides
 from pneu_teleop.core.simulation import simulate
 from pneu_teleop.graph_run import MODULES, Observer, run_graph, wait_for, write_parameter_file
@@ -132,10 +134,52 @@ def test_ctrl_c_on_run_stops_every_process(tmp_path):
     assert no_leftovers()
 
 
+def _child(parent, module):
+    """Return the pid of the child process of ``parent`` that runs ``module``."""
+    for pid in _pids():
+        if _parent(pid) == str(parent) and module in _cmdline(pid):
+            return pid
+    return None
+
+
+def test_a_dead_node_does_not_end_the_run(tmp_path):
+    """The controller is SIGKILLed mid-run: the others go on to the end, the run fails then."""
+    command = [sys.executable, '-m', 'pneu_teleop', 'run', str(ROOT / 'config' / 'teleop.yaml'),
+               '--duration', '4', '--logs', str(tmp_path), '--json',
+               '--set', '/**.realtime_priority=50']
+    env = dict(os.environ, ROS_DOMAIN_ID=str(KILL_DOMAINS['controller'] + 1))
+    errors_log = tmp_path / 'run.stderr'
+    with open(errors_log, 'w') as errors_file:
+        run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=errors_file,
+                               text=True, env=env)
+    try:
+        wait_until(log_says(errors_log, RUNNING), 60.0, 'the run under way')
+        controller = _child(run.pid, 'pneu_teleop.nodes.controller')
+        os.kill(controller, signal.SIGKILL)
+        output, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.communicate()
+    errors = errors_log.read_text()
+    assert run.returncode == 1, errors
+    assert 'controller exited with code -9; the other nodes keep running' in errors
+    assert 'nodes died during the run: controller (exit code -9)' in errors
+    report = json.loads(output)
+    assert report['deaths'] == {'controller': -9}
+    assert {name: code for name, code in report['exit_codes'].items()
+            if name != 'controller'} == dict.fromkeys(
+                ['master_reference', 'plant_simulator', 'force_reflector'], 0)
+    # the run went on: the actuator vented by itself, and said so
+    assert log_says(tmp_path / 'plant_simulator.log', 'command watchdog: no command')()
+    assert no_leftovers()
+
+
 # The killed-node tests run last, each in a domain of its own: a SIGKILLed participant stays
 # in discovery until its lease expires, and graph counts would see it in later tests.
 KILL_DOMAINS = {'master_reference': int(os.environ['ROS_DOMAIN_ID']) + 30,
-                'plant_simulator': int(os.environ['ROS_DOMAIN_ID']) + 31}
+                'plant_simulator': int(os.environ['ROS_DOMAIN_ID']) + 31,
+                'controller': int(os.environ['ROS_DOMAIN_ID']) + 32}
 
 
 class LiveGraph:
@@ -167,6 +211,17 @@ class LiveGraph:
         observer = self.observer
         return (observer.poll_ready() and len(observer.states) > 500 and observer.references
                 and observer.command_log and observer.command_log[-1][1] != 0.0)
+
+    def wait_running(self):
+        """Wait until the loop runs with insertion under way."""
+        if not self.running():
+            # a stall of this loaded machine during start-up may have latched a fault
+            # (/diagnostics says so within a second): clear it, so the test is about the kill
+            self.settle(1.5)
+            if controller_fault(self) != 'none':
+                assert self.reset().success
+            self.wait(self.running, 10.0, 'the loop running')
+        assert self.observer.command_log[-1][1] != 0.0  # insertion under way
 
     def settle(self, seconds):
         """Keep the observer spinning for a while."""
@@ -226,14 +281,7 @@ def first_safe_stamp_after(log, start_ns):
 def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victim):
     graph = LiveGraph(tmp_path, KILL_DOMAINS[victim])
     try:
-        if not graph.running():
-            # a stall of this loaded machine during start-up may have latched a fault
-            # (/diagnostics says so within a second): clear it, so the test is about the kill
-            graph.settle(1.5)
-            if controller_fault(graph) != 'none':
-                assert graph.reset().success
-            graph.wait(graph.running, 10.0, 'the loop running')
-        assert graph.observer.command_log[-1][1] != 0.0  # insertion under way
+        graph.wait_running()
         killed, killed_ns = graph.kill(victim)
         log = graph.observer.command_log
         # the reaction is measured by the controller's clock or the stamps, never by the
@@ -265,3 +313,27 @@ def test_killed_node_gives_the_safe_pressure_and_a_latched_fault(tmp_path, victi
     finally:
         graph.close()
     assert no_leftovers()
+
+
+def test_killed_controller_leaves_the_actuator_vented_by_its_own_watchdog(tmp_path):
+    """The plant's command watchdog vents: the cylinder is at 0 Pa within its bound, for good."""
+    graph = LiveGraph(tmp_path, KILL_DOMAINS['controller'])
+    try:
+        graph.wait_running()
+        states = graph.observer.states
+        assert states[max(states)][2] != 0.0  # the cylinder is pressurised
+        _, killed_ns = graph.kill('controller')
+        graph.wait(lambda: graph.observer.diagnostics.get('plant_simulator', {}).get(
+            'command_watchdog') == 'tripped', 5.0, 'the watchdog on /diagnostics')
+        graph.settle(0.3)
+        after = [(stamp, effort) for stamp, (_, _, effort) in sorted(states.items())
+                 if stamp >= killed_ns]
+        first = next(stamp for stamp, effort in after if effort == 0.0)
+        # command_timeout 50 ms + one tick, then the line delay N T = 20 ms to the cylinder,
+        # and the ticks of a loaded machine: 120 ms
+        assert (first - killed_ns) * 1e-9 < 0.05 + 0.02 + 0.05, (first - killed_ns) * 1e-9
+        assert all(effort == 0.0 for stamp, effort in after if stamp >= first)  # no resume
+        trips = graph.observer.diagnostics['plant_simulator']['watchdog_trips']
+        assert trips == 1
+    finally:
+        graph.close()

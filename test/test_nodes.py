@@ -281,6 +281,32 @@ def test_stale_input_latches_a_fault_until_reset(context):
         node.destroy_node()
 
 
+def test_enable_service_gates_motion(context):
+    """start_enabled false: vent until ~/enable true; ~/enable false vents again (DESIGN 9)."""
+    from std_srvs.srv import SetBool
+    node = ControllerNode(context=context, parameter_overrides=overrides(
+        start_enabled=False, state_timeout=10.0, reference_timeout=10.0))
+    client = rclpy.create_node('enable_client', context=context)
+    spinner = Spinner(context, node, client)
+    try:
+        enable = client.create_client(SetBool, '/controller/enable')
+        feed(node, reference(0), state(0, x1=0.002))
+        assert node.supervisor.last_answer[1] == 0.0 and not node.supervisor.fault
+        assert node.diagnostic_values()['enabled'] is False
+        answer = spinner.call(enable, SetBool.Request(data=True))
+        assert answer.success and answer.message == 'enabled; estimator restarted'
+        feed(node, reference(1), state(1, x1=0.002))
+        assert node.supervisor.last_answer[1] != 0.0
+        answer = spinner.call(enable, SetBool.Request(data=False))
+        assert answer.success and not node.supervisor.enabled
+        feed(node, reference(2), state(2, x1=0.002))
+        assert node.supervisor.last_answer[1] == 0.0
+    finally:
+        spinner.stop()
+        client.destroy_node()
+        node.destroy_node()
+
+
 def test_a_window_older_than_the_state_by_the_timeout_is_never_used(context):
     """After a stall, queued states are not answered from a dead master's last window."""
     node = ControllerNode(context=context, parameter_overrides=overrides(

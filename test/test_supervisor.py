@@ -16,7 +16,7 @@ from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.core.node_configs import controller_config, run_settings
 from pneu_teleop.core.supervisor import (
-    Command, CONTROL, DUPLICATE, FAULT, LATCHED, SHUTDOWN, STARTUP, Supervisor,
+    Command, CONTROL, DISABLED, DUPLICATE, FAULT, LATCHED, SHUTDOWN, STARTUP, Supervisor,
     SupervisorSettings, WATCHDOG)
 import pytest
 
@@ -45,7 +45,7 @@ def make(**values):
     settings = SupervisorSettings.from_config(config, run_settings(resolved),
                                               round(resolved['sample_period'] * 1e9))
     clock = FakeClock()
-    return Supervisor(config, settings, clock), clock
+    return Supervisor(config, settings, clock, enabled=config.start_enabled), clock
 
 
 def window(x1=0.01, points=POINTS):
@@ -509,3 +509,54 @@ def test_the_supervisor_never_imports_rclpy():
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=60, cwd=ROOT, env=dict(os.environ, PYTHONPATH=path))
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+# enable (DESIGN 9: ~/enable, start_enabled) ------------------------------------------------
+def test_disabled_from_start_answers_every_state_with_the_safe_pressure():
+    """start_enabled false: the safe pressure (vent, clipped) and no law computed."""
+    supervisor, clock = make(start_enabled=False, pressure_min=0.5)
+    calls = spy(supervisor)
+    supervisor.on_window(0, window())
+    answers = supervisor.on_state(0, 0.0, 0.0) + supervisor.on_state(T_NS, 0.0, 0.0)
+    assert [(a.command, a.reason) for a in answers] == [(0.5, DISABLED), (0.5, DISABLED)]
+    assert calls == [] and supervisor.controller.d_hat == 0.0 and not supervisor.fault
+
+
+def test_enabling_restarts_the_estimator_and_the_law_takes_over():
+    """Enable: the history and d_hat restart; the next state is answered by the law."""
+    supervisor, clock, _ = running()
+    for k in range(1, 20):
+        supervisor.on_window(k * T_NS, window())
+        supervisor.on_state(k * T_NS, 0.001, 0.01)
+    assert supervisor.set_enabled(False) == (True, 'disabled: the safe pressure for every state')
+    supervisor.on_window(20 * T_NS, window())
+    assert supervisor.on_state(20 * T_NS, 0.001, 0.01)[0].reason == DISABLED
+    assert supervisor.controller.d_hat != 0.0  # disabling alone keeps the state
+    assert supervisor.set_enabled(True) == (True, 'enabled; estimator restarted')
+    assert supervisor.controller.d_hat == 0.0 and supervisor.controller.last_command == 0.0
+    supervisor.on_window(21 * T_NS, window())
+    answer = supervisor.on_state(21 * T_NS, 0.0, 0.0)[0]
+    fresh = Controller(supervisor.config)
+    assert (answer.reason, answer.command) == (CONTROL, fresh.compute(0.0, 0.0, window()))
+    assert supervisor.set_enabled(True) == (True, 'already enabled')
+
+
+def test_enabling_never_clears_a_latched_fault():
+    """A latched fault stays latched through enable: only reset_fault clears it."""
+    supervisor, clock, _ = running(start_enabled=False)
+    latch_by_staleness(supervisor, clock)
+    ok, message = supervisor.set_enabled(True)
+    assert ok and 'fault still latched' in message and supervisor.fault
+    supervisor.on_window(5 * T_NS, window())
+    assert supervisor.on_state(5 * T_NS, 0.0, 0.0)[0].reason == FAULT
+
+
+def test_lockstep_windows_far_ahead_of_their_states_are_all_kept_until_used():
+    """A starved lockstep controller may take 1,500 windows before the states: none is lost."""
+    supervisor, clock = make(lockstep=True)
+    for k in range(1500):
+        assert supervisor.on_window(k * T_NS, window()) == []
+    answers = [a for k in range(1500) for a in supervisor.on_state(k * T_NS, 0.0, 0.0)]
+    assert [a.stamp for a in answers] == [k * T_NS for k in range(1500)]
+    assert {a.reason for a in answers} == {CONTROL} and not supervisor.fault
+    assert supervisor.references.newest() is None  # each window dropped once used

@@ -79,8 +79,7 @@ def simulate_batch(scenarios: list[Scenario],
     results = [None] * len(scenarios)
     if workers > 1 and len(chunks) > 1:
         done = 0
-        context = multiprocessing.get_context('fork')
-        with context.Pool(min(workers, len(chunks))) as pool:
+        with _worker_context().Pool(min(workers, len(chunks))) as pool:
             jobs = [([scenarios[i] for i in chunk], trajectories) for chunk in chunks]
             for chunk, chunk_results in zip(chunks, pool.imap(_run_chunk, jobs)):
                 for index, result in zip(chunk, chunk_results):
@@ -95,6 +94,20 @@ def simulate_batch(scenarios: list[Scenario],
         for index, result in zip(chunk, chunk_results):
             results[index] = result
     return results
+
+
+def _worker_context():
+    """
+    Return how worker processes are made: forked from a clean server process.
+
+    Forking the caller itself copies whatever threads it has (a process that has run rclpy
+    has middleware threads), and a child forked mid-way through one of their locks can hang
+    or die: in the test suite a pool lost its workers that way and waited for good. The
+    forkserver starts clean, with this module (numpy and the core) already imported.
+    """
+    context = multiprocessing.get_context('forkserver')
+    context.set_forkserver_preload(['pneu_teleop.core.batch'])
+    return context
 
 
 def _run_chunk(job):

@@ -231,6 +231,10 @@ CONTROLLER_PARAMS = (
     _p('mode_switch_blend', DOUBLE, 0.05, 's',
        'Time constant over which the command difference at a mode or gain change decays '
        '(bumpless transfer); 0 switches hard', low=0.0, high=10.0),
+    _p('start_enabled', BOOL, True, '',
+       'Command motion from start-up; false: the safe pressure until ~/enable (true) is '
+       'called. Use false on hardware, so a controller that (re)starts beside a running '
+       'actuator never resumes motion by itself', read_only=True),
     _p('safe_mode', STRING, 'vent', '',
        'Command on a fault: vent (0 Pa gauge, clipped to the limits) or hold (the last '
        'valid command)', choices=SAFE_MODES),
@@ -290,6 +294,11 @@ PLANT_PARAMS = (
     _p('clock_every', INTEGER, 10, 'samples',
        'Lockstep: publish /clock every this many samples (a 1 kHz /clock costs every '
        'sim-time node CPU)', low=1, high=1000, read_only=True),
+    _p('command_timeout', DOUBLE, 0.05, 's',
+       "The actuator's own watchdog (real time): with no fresh command for this long it "
+       'commands safe_pressure itself until commands come back', **_POSITIVE),
+    _p('safe_pressure', DOUBLE, 0.0, 'Pa',
+       'What the actuator commands itself when its command watchdog trips (0 = vent)'),
 )
 
 MASTER_PARAMS = (

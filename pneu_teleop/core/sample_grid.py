@@ -92,6 +92,17 @@ class StampedBuffer:
         stamp = self._stamps[-1]
         return stamp, self._items[stamp]
 
+    def discard_through(self, nanoseconds: int) -> None:
+        """
+        Forget every item stamped at or before a stamp (what is no longer needed).
+
+        :param nanoseconds: the stamp
+        """
+        index = bisect.bisect_right(self._stamps, nanoseconds)
+        for stamp in self._stamps[:index]:
+            del self._items[stamp]
+        del self._stamps[:index]
+
     def clear(self) -> None:
         """Forget everything."""
         self._stamps.clear()

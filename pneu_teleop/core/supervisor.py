@@ -44,11 +44,14 @@ from pneu_teleop.core.parameters import SAFE_MODES
 from pneu_teleop.core.sample_grid import finite, StampedBuffer
 
 WATCHDOG_PERIOD = 0.005  # s: the freshness check runs at 200 Hz
+# lockstep: windows kept while their states are awaited (interface.qos.LOCKSTEP's depth)
+LOCKSTEP_WINDOWS = 20_000
 
 # why a command is published
 CONTROL = 'control'      # u_k of the law, for a state
 FAULT = 'fault'          # the safe command for a state, in a fault
 STARTUP = 'startup'      # the safe command for a state before any window arrived
+DISABLED = 'disabled'    # the safe command for a state while the controller is disabled
 DUPLICATE = 'duplicate'  # a re-sent state: the answer it already had
 LATCHED = 'latched'      # a fault has just latched: the safe command at once
 WATCHDOG = 'watchdog'    # in a fault while no state arrives: the safe command again
@@ -136,17 +139,21 @@ class Supervisor:
     :param config: the controller's :class:`~pneu_teleop.core.node_configs.ControllerConfig`
     :param settings: the :class:`SupervisorSettings`
     :param clock: a callable of no arguments returning monotonic seconds
+    :param enabled: whether it commands motion from the start (else the safe pressure until
+        :meth:`set_enabled`)
     """
 
     def __init__(self, config: ControllerConfig, settings: SupervisorSettings,
-                 clock: Callable[[], float]):
+                 clock: Callable[[], float], enabled: bool = True):
         self.config = config  # the newest: its limits clip the safe command at once
         self.settings = settings
         self.clock = clock
         self.controller = Controller(config)
         self.counters = dict.fromkeys(COUNTERS, 0)
-        # lockstep: windows may run ahead of states (a replayed bag), keep a second's worth
-        self.references = StampedBuffer(1024 if settings.lockstep else 64)
+        # lockstep: windows may run far ahead of states (a replayed bag into a starved
+        # process, whose executor may take one queue before the other): every window is kept
+        # until its state is answered, as many as a lockstep reader holds
+        self.references = StampedBuffer(LOCKSTEP_WINDOWS if settings.lockstep else 64)
         self.pending_state = None  # real time: the newest state not answered yet
         self.waiting_states = collections.deque()  # lockstep: states awaiting their window
         self.last_answer = None  # (stamp, command, estimate) of the last state answered
@@ -155,6 +162,7 @@ class Supervisor:
         self.last_valid_command = 0.0
         self.fault = ''
         self.stale_seen = False  # the previous watchdog check found an input stale
+        self.enabled = enabled
 
     def configure(self, config: ControllerConfig, settings: SupervisorSettings) -> None:
         """
@@ -226,6 +234,28 @@ class Supervisor:
         self.controller.reset()
         return True, 'fault cleared; estimator restarted'
 
+    def set_enabled(self, enable: bool) -> tuple[bool, str]:
+        """
+        Enable motion, or disable it (the safe pressure for every state from now on).
+
+        Enabling restarts the estimator and the command history, as a reset does: while
+        disabled the actuator had the safe pressure, not what the history holds. A latched
+        fault stays latched: enabling never resumes motion past it.
+
+        :param enable: True to enable, False to disable
+        :returns: (success, message)
+        """
+        if not enable:
+            self.enabled = False
+            return True, 'disabled: the safe pressure for every state'
+        if self.enabled:
+            return True, 'already enabled'
+        self.enabled = True
+        self.controller.reset()
+        if self.fault:
+            return True, f'enabled; fault still latched ({self.fault}): call reset_fault'
+        return True, 'enabled; estimator restarted'
+
     def shutdown_command(self) -> Command:
         """
         Return the command to publish on the way out: the safe one, at the last stamp.
@@ -279,6 +309,8 @@ class Supervisor:
                 self.fault or self.references.get(self.waiting_states[0][0]) is not None):
             self.pending_state = self.waiting_states.popleft()
             self._try_compute(out)
+            if self.pending_state is None:  # answered: its window is needed no more
+                self.references.discard_through(self.last_answer[0])
 
     def _store_window(self, out, stamp, window):
         if not finite(*window[0], *window[1], *window[2]):
@@ -325,8 +357,9 @@ class Supervisor:
         return False
 
     def _answer(self, out, stamp, x1, x2, window):
-        if self.fault:
-            command, estimate, reason = self.safe_command(), self.controller.estimate, FAULT
+        if self.fault or not self.enabled:
+            command, estimate = self.safe_command(), self.controller.estimate
+            reason = FAULT if self.fault else DISABLED
         else:
             command = self.controller.compute(x1, x2, window)
             estimate, reason = self.controller.estimate, CONTROL

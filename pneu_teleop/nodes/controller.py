@@ -2,20 +2,14 @@
 The ``controller`` node: the slave controller of DESIGN section 1 around the core.
 
 It computes when a state arrives (the lowest latency). What answers which state, the
-staleness rules, the fault latch and the safe command are
+staleness rules, the fault latch, enable and the safe command are
 :class:`pneu_teleop.core.supervisor.Supervisor`'s (its docstring has the rules); this node
-decodes the raw inputs (``wire`` codecs), hands them to it, publishes the commands it
-returns (each with its state's stamp) and times the loop.
-
-Safety (DESIGN sections 3 and 4), on top of the supervisor's rules:
-
-- a malformed state or reference is dropped and counted (``rejected_inputs``), never used;
-- a newly latched fault is logged at ERROR, shows on ``/diagnostics`` (ERROR) and stays until
-  ``~/reset_fault`` (``std_srvs/Trigger``) succeeds, which it does only with fresh inputs;
-  the reset restarts the estimator and the command history;
-- the safe command is also published at 200 Hz while a fault is latched and no state arrives,
-  and on shutdown;
-- no command is ever non-finite or outside ``[pressure_min, pressure_max]``.
+decodes the raw inputs (a malformed one is dropped and counted as ``rejected_inputs``), hands
+them to it, publishes the commands it returns (each with its state's stamp), times the loop,
+logs a newly latched fault at ERROR and serves ``~/reset_fault`` (``std_srvs/Trigger``) and
+``~/enable`` (``std_srvs/SetBool``). The safe command also goes out at 200 Hz while a fault is
+latched and no state arrives, and on shutdown. No command is ever non-finite or outside
+``[pressure_min, pressure_max]``.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -31,7 +25,7 @@ from pneu_teleop.nodes.lifecycle import run_nodes
 from pneu_teleop.nodes.qos import input_qos, publish_qos
 from pneu_teleop.nodes.teleop_node import TeleopNode
 from sensor_msgs.msg import FluidPressure, JointState
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 
@@ -48,7 +42,8 @@ class ControllerNode(TeleopNode):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.lockstep = self.run.lockstep
-        self.supervisor = Supervisor(self.config, self._settings(), self.monotonic)
+        self.supervisor = Supervisor(self.config, self._settings(), self.monotonic,
+                                     enabled=self.config.start_enabled)
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.state_codec = StateCodec()
         # raw: decoded by WindowCodec, ten times faster than rclpy message objects
@@ -64,6 +59,7 @@ class ControllerNode(TeleopNode):
         self.create_subscription(JointTrajectory, TOPICS['reference'], self.on_reference_bytes,
                                  inputs, raw=True)
         self.create_service(Trigger, '~/reset_fault', self.on_reset)
+        self.create_service(SetBool, '~/enable', self.on_enable)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
 
     def _settings(self):
@@ -138,6 +134,18 @@ class ControllerNode(TeleopNode):
             self.get_logger().info(f'fault reset (was: {was})')
         return response
 
+    def on_enable(self, request, response):
+        """
+        Enable motion (``data: true``) or command the safe pressure (``data: false``).
+
+        :param request: ``std_srvs/SetBool`` request
+        :param response: ``std_srvs/SetBool`` response
+        :returns: the response
+        """
+        response.success, response.message = self.supervisor.set_enabled(request.data)
+        self.get_logger().info(f'~/enable {request.data}: {response.message}')
+        return response
+
     def on_shutdown(self):
         """Publish the safe command on the way out, and wait for it to be delivered."""
         answer = self.supervisor.shutdown_command()
@@ -157,7 +165,7 @@ class ControllerNode(TeleopNode):
             values[name] = values.get(name, 0) + count
         values.update(self.loop.summary())
         values.update(mode=self.config.mode, fault=self.supervisor.fault or 'none',
-                      d_hat=self.supervisor.controller.d_hat)
+                      enabled=self.supervisor.enabled, d_hat=self.supervisor.controller.d_hat)
         return values
 
     def diagnostic_level(self):
@@ -168,6 +176,8 @@ class ControllerNode(TeleopNode):
         """
         if self.supervisor.fault:
             return DiagnosticStatus.ERROR, f'fault: {self.supervisor.fault}'
+        if not self.supervisor.enabled:
+            return DiagnosticStatus.OK, 'disabled: the safe pressure until ~/enable'
         return DiagnosticStatus.OK, f'{self.config.mode} running'
 
 

@@ -26,10 +26,19 @@ before the reliable data path to it is matched.
 
 Commands that are malformed or non-finite are dropped and counted; they never reach the
 plant.
+
+The actuator protects itself (real time): with no fresh command for ``command_timeout``
+(50 ms, wall clock) its command watchdog (:mod:`pneu_teleop.core.command_watchdog`)
+commands ``safe_pressure`` (0 Pa gauge = vent) for every sample without a command, which
+reaches the cylinder one line delay later; WARN on ``/diagnostics``, counted as
+``watchdog_trips`` and ``vented_samples``. It follows commands again when fresh ones arrive
+(a late command for a sample it already vented is dropped, ``overridden_commands``).
 """
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as param_table
+from pneu_teleop.core.command_watchdog import CommandWatchdog
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
@@ -70,7 +79,12 @@ class PlantSimulatorNode(TeleopNode):
         self.plant = Plant(self.config)
         self.line = DelayLine(max(self.config.delay_steps, 1) + LINE_SLACK)
         self.loop = LoopStats(self.period, self.run.stats_window)
-        self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0)
+        self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0,
+                             watchdog_trips=0, vented_samples=0, overridden_commands=0)
+        # real time only: in lockstep the plant waits for every command by design
+        self.watchdog = CommandWatchdog(self.config.command_timeout,
+                                        self.config.safe_pressure, self.monotonic)
+        self.vented_through = -1  # the last sample the watchdog commanded itself
         self.k = 0
         self.started = False
         self.epoch_ns = 0
@@ -160,6 +174,8 @@ class PlantSimulatorNode(TeleopNode):
             self.get_logger().info(f'{SAMPLE_ZERO}: every peer is matched, running')
             return
         due = due_sample(now_ns - self.start_steady_ns, self.period_ns)
+        if self.watchdog.check():
+            self._vent(due)
         previous = self.k
         skipped = 0
         while self.k < due:
@@ -175,6 +191,21 @@ class PlantSimulatorNode(TeleopNode):
             return  # woke early: the sample is already published
         self._publish_sample(self.last_applied)
         self.loop.tick(now_ns * 1e-9, skipped=skipped)
+
+    def _vent(self, through):
+        """Command the safe pressure for every sample through `through` without a command."""
+        if self.watchdog.trips != self.counters['watchdog_trips']:
+            self.counters['watchdog_trips'] = self.watchdog.trips
+            self.get_logger().error(
+                f'command watchdog: no command for {self.watchdog.silence():.3f} s; '
+                f'commanding safe_pressure {self.watchdog.safe_pressure:g} Pa until commands '
+                f'come back', throttle_duration_sec=1.0)
+        safe = self.watchdog.safe_pressure
+        for j in range(max(self.vented_through + 1, self.k), through + 1):
+            if self.line.get(j) is None:
+                self.line.put(j, safe)
+                self.counters['vented_samples'] += 1
+        self.vented_through = max(self.vented_through, through)
 
     # lockstep ---------------------------------------------------------------------------
     def _lockstep_start(self):
@@ -232,6 +263,12 @@ class PlantSimulatorNode(TeleopNode):
                 abs(offset - k * self.period_ns) > self.period_ns // 4:
             self.counters['unmatched_commands'] += 1
             return
+        if not self.lockstep:
+            self.watchdog.command_arrived()
+        if k <= self.vented_through:
+            # the actuator already commanded the safe pressure for this sample itself
+            self.counters['overridden_commands'] += 1
+            return
         self.line.put(k, command)
         if self.lockstep and k == self.k:
             started = self.monotonic()
@@ -252,8 +289,21 @@ class PlantSimulatorNode(TeleopNode):
         """
         values = dict(self.counters)
         values.update(self.loop.summary())
-        values.update(sample=self.k, started=self.started, lockstep=self.lockstep)
+        values.update(sample=self.k, started=self.started, lockstep=self.lockstep,
+                      command_watchdog='tripped' if self.watchdog.tripped else 'ok')
         return values
+
+    def diagnostic_level(self):
+        """
+        Return WARN while the actuator commands the safe pressure itself.
+
+        :returns: (level, message)
+        """
+        if self.watchdog.tripped:
+            return DiagnosticStatus.WARN, (f'command watchdog: no command for '
+                                           f'{self.watchdog.silence():.3f} s, commanding '
+                                           f'{self.watchdog.safe_pressure:g} Pa')
+        return DiagnosticStatus.OK, 'running'
 
 
 def main(args=None):

@@ -1,0 +1,131 @@
+"""
+``pneu-teleop run``: the ROS 2 graph of a scenario, its metrics, loop timing and deaths.
+
+A node that dies during a real-time run is reported at once; the others keep running to the
+end of the run, and the run then fails (exit 1) naming the dead nodes.
+"""
+
+import json
+import sys
+
+from pneu_teleop.cli import CommandError, metrics_json, print_metrics, refuse_existing
+from pneu_teleop.core.config import load_scenario
+from pneu_teleop.core.metrics import format_metric
+
+# said on stderr once every node is up and the first state has arrived
+RUNNING = 'pneu-teleop: the graph is running (Ctrl-C stops it)'
+
+
+def add_parser(verbs):
+    """
+    Add the ``run`` verb to the command's subparsers.
+
+    :param verbs: the ``add_subparsers`` object
+    """
+    run_parser = verbs.add_parser('run', help='run the ROS 2 graph of a scenario')
+    run_parser.add_argument('file', help='scenario: a ROS 2 parameter file')
+    run_parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=V',
+                            help='override a parameter (repeatable)')
+    run_parser.add_argument('--lockstep', action='store_true',
+                            help='deterministic sim-time run, as fast as the graph goes')
+    run_parser.add_argument('--composed', action='store_true',
+                            help='all nodes in one process (default: one process per node)')
+    run_parser.add_argument('--duration', type=float, metavar='S',
+                            help="seconds to run (default: the scenario's duration)")
+    run_parser.add_argument('--logs', metavar='DIR', help="keep the nodes' logs here")
+    run_parser.add_argument('--plot', metavar='PNG', help='write a figure of the run')
+    run_parser.add_argument('--json', action='store_true', help='print JSON')
+    run_parser.add_argument('--record', metavar='DIR',
+                            help='record the run to this bag; the metrics come from it')
+    run_parser.set_defaults(handler=cmd_run)
+
+
+def cmd_run(args, out):
+    """
+    Start the ROS 2 graph of a scenario, run it, stop it, print metrics and loop timing.
+
+    :param args: parsed arguments
+    :param out: where to print
+    :returns: the exit code
+    """
+    from pneu_teleop.graph_run import GraphError, run_graph
+    scenario = load_scenario(args.file, args.set)
+    refuse_existing(args.record)
+    layout = 'composed' if args.composed else 'process per node'
+    time_base = 'lockstep' if args.lockstep else 'real time'
+    if not args.json:
+        out.write(f'{args.file}: {scenario.controller.mode}, {scenario.reference.trajectory}, '
+                  f'{time_base}, {layout}\n')
+        out.flush()
+    try:
+        run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
+                        duration=args.duration, log_dir=args.logs, record=args.record,
+                        observe_forces=bool(args.plot), started=_say_running)
+    except GraphError as error:
+        raise CommandError(str(error)) from None
+    timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
+              for node, figures in sorted(run.timing.items())}
+    if args.plot:
+        from pneu_teleop.plotting import plot_bag, plot_run
+        title = f'{args.file}: ROS 2 graph, {time_base}, {layout}'
+        if args.record:
+            plot_bag(run, scenario, args.plot, title=title)
+        else:
+            plot_run(run.trajectories(), args.plot, title=title)
+    if args.json:
+        json.dump({'scenario': str(args.file), 'overrides': list(args.set),
+                   'lockstep': args.lockstep, 'composed': args.composed,
+                   'metrics': metrics_json(run.metrics), 'timing': timing,
+                   'samples': int(run.x1.size), 'missing_samples': run.missing,
+                   'lockstep_speed': run.speed, 'cpu_percent': run.cpu_percent,
+                   'exit_codes': run.exit_codes, 'deaths': run.deaths, 'bag': args.record,
+                   'metrics_source': run.metrics_source}, out, indent=2)
+        out.write('\n')
+        return _deaths_code(run)
+    _print_run(run, timing, args, out)
+    return _deaths_code(run)
+
+
+def _say_running():
+    sys.stderr.write(f'{RUNNING}\n')
+    sys.stderr.flush()
+
+
+def _deaths_code(run):
+    """Return 1 (and say so on stderr) if a node died during the run, else 0."""
+    if not run.deaths:
+        return 0
+    sys.stderr.write('pneu-teleop: error: nodes died during the run: ' + ', '.join(
+        f'{name} (exit code {code})' for name, code in sorted(run.deaths.items())) + '\n')
+    return 1
+
+
+def _print_run(run, timing, args, out):
+    """Print a graph run's metrics, loop timing, speed and CPU."""
+    out.write(f'metrics (from {run.metrics_source}):\n')
+    print_metrics(run.metrics, out)
+    if run.missing:
+        out.write(f'  missing samples          {run.missing}\n')
+    out.write('loop timing (from /diagnostics):\n')
+    out.write(f'  {"node":18s} ' + ' '.join(f'{key:>16s}' for key in TIMING_KEYS) + '\n')
+    for node, figures in timing.items():
+        cells = ' '.join(f'{format_metric(_as_float(figures.get(key)), 3):>16s}'
+                         for key in TIMING_KEYS)
+        out.write(f'  {node:18s} {cells}\n')
+    if run.speed is not None:
+        out.write(f'lockstep speed: {run.speed:.2f} simulated s per wall-clock s\n')
+    cpu = ', '.join(f'{name} {value:.0f} %' for name, value in sorted(run.cpu_percent.items()))
+    out.write(f'CPU (of one core): {cpu}\n')
+    if args.record:
+        out.write(f'bag: {args.record} ({run.recorded_messages} messages; '
+                  f'"pneu-teleop analyze {args.record}" for more)\n')
+    if args.plot:
+        out.write(f'plot: {args.plot}\n')
+
+
+TIMING_KEYS = ('rate_hz', 'period_error_p99_ms', 'overruns', 'ticks_skipped',
+               'latency_p50_ms', 'latency_p99_ms')
+
+
+def _as_float(value):
+    return float(value) if isinstance(value, (int, float)) else None
