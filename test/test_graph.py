@@ -58,7 +58,12 @@ REALTIME = {'realtime_priority': 50}
 def no_leftovers():
     """Tell whether no node process started by this test process is still there."""
     mine = str(os.getpid())
-    return not any('pneu_teleop' in _cmdline(pid) and _parent(pid) == mine for pid in _pids())
+    # node processes run as `python -m pneu_teleop...`; the batch engine's forkserver (also a
+    # child of this process, for the suite's lifetime) is not one
+    return not any(NODE_PROCESS in _cmdline(pid) and _parent(pid) == mine for pid in _pids())
+
+
+NODE_PROCESS = '-m\0pneu_teleop'  # in /proc/<pid>/cmdline, arguments are NUL-separated
 
 
 def _parent(pid):
