@@ -338,7 +338,7 @@ def test_killed_controller_leaves_the_actuator_vented_by_its_own_watchdog(tmp_pa
         # and the ticks of a loaded machine: 120 ms
         assert (first - killed_ns) * 1e-9 < 0.05 + 0.02 + 0.05, (first - killed_ns) * 1e-9
         assert all(effort == 0.0 for stamp, effort in after if stamp >= first)  # no resume
-        trips = graph.observer.diagnostics['plant_simulator']['watchdog_trips']
-        assert trips == 1
+        # at least this trip (a stall of the loaded machine may have tripped it before, by design)
+        assert graph.observer.diagnostics['plant_simulator']['watchdog_trips'] >= 1
     finally:
         graph.close()

@@ -59,13 +59,16 @@ def _recorder_command(bag):
 
 
 def test_killed_recorder_recovers_a_gapless_prefix_within_the_bound(tmp_path):
-    source = start_process([sys.executable, str(ROOT / 'test' / '_publisher.py')],
-                           tmp_path / 'publisher.log', dict(os.environ))
     rng = random.Random(11)
     # seconds of recording before the kill ('first file': as soon as the file exists)
     delays = ['first file', 1.0] + [rng.uniform(0.5, 3.0) for _ in range(2)]
+    # a fresh source for each recorder: one that outlived a SIGKILLed recorder still holds its
+    # ghost reader, and rematching beside it once lost 27 samples in the new recorder's first
+    # 0.25 s (DDS, not the recorder; README, recorder start-up)
+    source = None
     try:
         for index, delay in enumerate(delays):
+            source = _fresh_source(source, tmp_path / f'publisher{index}.log')
             bag = tmp_path / f'bag{index}'
             log = tmp_path / f'recorder{index}.log'
             recorder = start_process(_recorder_command(bag), log, dict(os.environ))
@@ -99,6 +102,7 @@ def test_killed_recorder_recovers_a_gapless_prefix_within_the_bound(tmp_path):
                 lost = (killed_at - report.last_log_time) * 1e-9
                 assert lost <= LOSS_BOUND_S, f'lost the last {lost * 1e3:.0f} ms'
         # SIGTERM, by contrast, closes the bag: index, summary and metadata.yaml
+        source = _fresh_source(source, tmp_path / 'publisher_terminated.log')
         bag = tmp_path / 'terminated'
         log = tmp_path / 'terminated.log'
         recorder = start_process(_recorder_command(bag), log, dict(os.environ))
@@ -110,8 +114,17 @@ def test_killed_recorder_recovers_a_gapless_prefix_within_the_bound(tmp_path):
         assert sum(closed.metadata_counts().values()) == int(custom['received']) > 0
         assert recover(bag).already_valid
     finally:
-        stop_processes({'publisher': source})
+        if source is not None:
+            stop_processes({'publisher': source})
     assert source.returncode == 0
+
+
+def _fresh_source(previous, log):
+    """Stop the previous 1 kHz source (SIGINT, checked) and start a new one."""
+    if previous is not None:
+        assert stop_processes({'publisher': previous}) == {'publisher': 0}
+    return start_process([sys.executable, str(ROOT / 'test' / '_publisher.py')], log,
+                         dict(os.environ))
 
 
 @pytest.fixture(scope='module')
