@@ -24,10 +24,12 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	touch $(STAMP)
 
 # The demo's bag is its own output: a new demo replaces it (the recorder never overwrites).
+# Every node runs under SCHED_FIFO, as a deployment should (ignored, with a warning, where
+# that is not permitted).
 demo: venv
 	mkdir -p $(DEMO_OUT)
 	rm -rf $(DEMO_OUT)/graph_run_bag
-	$(VENV)/bin/pneu-teleop run config/paper/adaptive_predictive_ramp.yaml --record $(DEMO_OUT)/graph_run_bag --logs $(DEMO_OUT)/logs
+	$(VENV)/bin/pneu-teleop run config/paper/adaptive_predictive_ramp.yaml --record $(DEMO_OUT)/graph_run_bag --logs $(DEMO_OUT)/logs --set '/**.realtime_priority=50'
 	$(VENV)/bin/pneu-teleop analyze $(DEMO_OUT)/graph_run_bag --plot $(DEMO_OUT)/graph_run.png --csv $(DEMO_OUT)/graph_run.csv
 	$(VENV)/bin/pneu-teleop paper --out $(DEMO_OUT)
 
