@@ -193,16 +193,22 @@ def test_replaying_a_bag_into_a_controller_re_runs_it(lockstep_bag, tmp_path):
          '-p', f"topics:=['{TOPICS['command']}']"], tmp_path / 'recorder.log', dict(os.environ))
     controller = start_process([sys.executable, '-m', 'pneu_teleop.nodes.controller'] + ros,
                                tmp_path / 'controller.log', dict(os.environ))
-    replay = start_process(
-        [sys.executable, '-m', 'pneu_teleop', 'replay', str(bag), '--rate', '1.0',
-         '--topics', TOPICS['reference'], TOPICS['state'], '--wait-for-subscribers', '1',
-         '--no-clock'], tmp_path / 'replay.log', dict(os.environ))
     context = rclpy.Context()
     rclpy.init(context=context)
     watcher = Observer(context, lean=True, lockstep=True)  # sees the controller's answers
     executor = EventsExecutor(context=context)
     executor.add_node(watcher.node)
+    replay = None
     try:
+        # the watcher matched to the controller's commands before the first state goes out
+        # (volatile: an answer published before the match is never delivered to it)
+        commands = watcher.recorded[0]
+        wait_for(executor, {'controller': controller}, tmp_path,
+                 lambda: commands.get_publisher_count() > 0, 60.0, 'the controller matched')
+        replay = start_process(
+            [sys.executable, '-m', 'pneu_teleop', 'replay', str(bag), '--rate', '1.0',
+             '--topics', TOPICS['reference'], TOPICS['state'], '--wait-for-subscribers', '1',
+             '--no-clock'], tmp_path / 'replay.log', dict(os.environ))
         wait_for(executor, {'controller': controller}, tmp_path,
                  lambda: replay.poll() is not None and len(watcher.commands) >= len(recorded),
                  120.0, 'every sample answered')
@@ -212,8 +218,8 @@ def test_replaying_a_bag_into_a_controller_re_runs_it(lockstep_bag, tmp_path):
                      'received /slave/pressure_command', 0) >= len(recorded),
                  10.0, 'the recorder to take every answer')
     finally:
-        codes = stop_processes({'controller': controller, 'recorder': recorder,
-                                'replay': replay})
+        running = {'controller': controller, 'recorder': recorder, 'replay': replay}
+        codes = stop_processes({name: p for name, p in running.items() if p is not None})
         executor.shutdown()
         watcher.node.destroy_node()
         rclpy.try_shutdown(context=context)
