@@ -277,12 +277,19 @@ def test_sixty_seconds_at_1khz_without_a_gap(tmp_path):
     counts = recorded.statistics_counts()
     assert recorded.metadata_counts() == counts
     assert all(int(custom[f'received {t}']) == n for t, n in counts.items())
-    # every message each publisher wrote is in the bag: its own sequence numbers run from 1
-    # to the last without a gap (how many samples the machine gave is a benchmark figure)
+    # nothing is lost: every topic's sequence numbers run without a gap from its first
+    # recorded message; the plant's topics from its very first message (it starts only once
+    # the recorder is subscribed); and the run is covered from sample 0 on every topic that
+    # follows the plant's samples (a master may publish windows before the run starts). How
+    # many samples the machine gave is a benchmark figure, not asserted.
+    receipts = bag_run.receipts
+    origin = min(stamp for stamp, _, _ in receipts['state'])
     for topic in ('reference', 'state', 'command', 'force', 'estimate', 'feedback'):
         figures = report['timing']['topics'][TOPICS[topic]]
         assert figures['sequence_gaps'] == 0, (topic, figures)
-        assert figures['first_sequence'] == 1, (topic, figures)
-        assert figures['last_sequence'] == figures['messages'], (topic, figures)
+    for topic in ('state', 'force'):
+        assert report['timing']['topics'][TOPICS[topic]]['first_sequence'] == 1, topic
+    for topic in ('reference', 'command', 'estimate'):
+        assert min(stamp for stamp, _, _ in receipts[topic]) <= origin, topic
     assert [(c['node'], c['name'], c['value']) for c in report['parameter_changes']] == \
         [('/controller', 'mode_switch_blend', 0.07)]
