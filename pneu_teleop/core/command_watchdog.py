@@ -33,7 +33,6 @@ class CommandWatchdog:
         self.last_command_time = None
         self.tripped = False
         self.trips = 0
-        self.tripped_since = None
 
     def command_arrived(self) -> None:
         """Note a fresh, valid command: the actuator follows commands again."""
@@ -51,7 +50,6 @@ class CommandWatchdog:
         if self.clock() - self.last_command_time > self.timeout:
             self.tripped = True
             self.trips += 1
-            self.tripped_since = self.clock()
         return self.tripped
 
     def silence(self) -> float | None:
