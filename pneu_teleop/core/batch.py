@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from pneu_teleop.core import batch_jit
 from pneu_teleop.core.config import Scenario
 from pneu_teleop.core.control_laws import (
     command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
@@ -27,6 +28,9 @@ from pneu_teleop.core.simulation import (
 
 GAIN_NAMES = ('c1', 'c2', 'c3', 'damping', 'mass', 'piston_area', 'known_disturbance',
               'pressure_min', 'pressure_max')
+
+# Set to ``numpy`` to run the numpy engine even when numba is available.
+ENGINE_VARIABLE = 'PNEU_TELEOP_BATCH_ENGINE'
 
 # Scenarios simulated together at most (bounds memory: about 60 kB per scenario-second).
 CHUNK = 1024
@@ -77,10 +81,11 @@ def simulate_batch(scenarios: list[Scenario],
               for start in range(0, len(indices), size)]
     total = sum(s.reference.samples for s in scenarios)
     results = [None] * len(scenarios)
+    compiled = engine() == 'numba'
     if workers > 1 and len(chunks) > 1:
         done = 0
         with _worker_context().Pool(min(workers, len(chunks))) as pool:
-            jobs = [([scenarios[i] for i in chunk], trajectories) for chunk in chunks]
+            jobs = [([scenarios[i] for i in chunk], trajectories, compiled) for chunk in chunks]
             for chunk, chunk_results in zip(chunks, pool.imap(_run_chunk, jobs)):
                 for index, result in zip(chunk, chunk_results):
                     results[index] = result
@@ -90,7 +95,9 @@ def simulate_batch(scenarios: list[Scenario],
         return results
     counter = SimpleNamespace(done=0, total=total, report=progress)
     for chunk in chunks:
-        chunk_results = _run_group([scenarios[i] for i in chunk], counter, trajectories)
+        group = [scenarios[i] for i in chunk]
+        chunk_results = _run_compiled(group, counter, trajectories, batch_jit.kernel()) \
+            if compiled else _run_group(group, counter, trajectories)
         for index, result in zip(chunk, chunk_results):
             results[index] = result
     return results
@@ -103,16 +110,60 @@ def _worker_context():
     Forking the caller itself copies whatever threads it has (a process that has run rclpy
     has middleware threads), and a child forked mid-way through one of their locks can hang
     or die: in the test suite a pool lost its workers that way and waited for good. The
-    forkserver starts clean, with this module (numpy and the core) already imported.
+    forkserver starts clean, with this module (numpy and the core) already imported and the
+    compiled kernel loaded (``batch_warm``), so a worker forked from it starts at once.
     """
     context = multiprocessing.get_context('forkserver')
-    context.set_forkserver_preload(['pneu_teleop.core.batch'])
+    context.set_forkserver_preload(['pneu_teleop.core.batch', 'pneu_teleop.core.batch_warm'])
     return context
 
 
 def _run_chunk(job):
-    scenarios, trajectories = job
-    return _run_group(scenarios, SimpleNamespace(done=0, total=0, report=None), trajectories)
+    scenarios, trajectories, compiled = job
+    counter = SimpleNamespace(done=0, total=0, report=None)
+    if compiled:
+        return _run_compiled(scenarios, counter, trajectories, batch_jit.kernel(quiet=True))
+    return _run_group(scenarios, counter, trajectories)
+
+
+def engine() -> str:
+    """
+    Return the engine :func:`simulate_batch` uses: ``numba`` (compiled) or ``numpy``.
+
+    ``numba`` unless the environment variable ``PNEU_TELEOP_BATCH_ENGINE`` is ``numpy``, or
+    numba is missing or cannot compile (one warning then). Both give the same results.
+
+    :returns: ``'numba'`` or ``'numpy'``
+    """
+    if os.environ.get(ENGINE_VARIABLE, 'numba') == 'numpy':
+        return 'numpy'
+    return 'numba' if batch_jit.kernel() is not None else 'numpy'
+
+
+def _run_compiled(scenarios, counter, keep, compiled):
+    if compiled is None:  # a worker whose numba failed where its parent's did not
+        return _run_group(scenarios, counter, keep)
+    tables = {}
+    results = []
+    for scenario in scenarios:
+        samples = scenario.reference.samples
+        if scenario.reference not in tables:
+            tables[scenario.reference] = tuple(
+                np.array(column, dtype=float)
+                for column in reference_table(scenario.reference, samples))
+        table = tables[scenario.reference]
+        delays, x1, x2, issued, applied, force, estimate = batch_jit.run(
+            compiled, scenario, table)
+        trajectories = Trajectories(
+            time=np.arange(samples) * scenario.sample_period, x1_ref=table[0][:samples].copy(),
+            x2_ref=table[1][:samples].copy(), x1=x1, x2=x2, command=issued, applied=applied,
+            disturbance=force, estimate=estimate, delay=delays.astype(float))
+        metrics = score(scenario, trajectories)
+        results.append(SimulationResult(scenario, trajectories if keep else None, metrics))
+        if counter.report is not None:
+            counter.done += samples
+            counter.report(counter.done, counter.total)
+    return results
 
 
 def _gains(scenarios):
@@ -126,8 +177,8 @@ def _gains(scenarios):
 def _saturation(gains):
     low, high = gains.pressure_min, gains.pressure_max
     if np.all(low == -np.inf) and np.all(high == np.inf):
-        return lambda value: value
-    return lambda value: np.minimum(np.maximum(value, low), high)
+        return lambda _, value: value
+    return lambda _, value: np.minimum(np.maximum(value, low), high)
 
 
 def _reference_columns(scenarios, samples):

@@ -7,6 +7,10 @@ in the ROS node) or with numpy arrays holding one element per scenario (the batc
 ``gains`` is any object with the attributes of
 :class:`~pneu_teleop.core.node_configs.ControllerConfig` (floats or arrays).
 
+The same source is compiled by numba for the batch engine (:mod:`pneu_teleop.core.batch_jit`),
+with ``gains`` a named tuple of floats; so nothing here may use more than plain arithmetic,
+comparisons, indexing and calls to the functions of this module.
+
 General mass and piston area (DESIGN section 2): each law is the paper's acceleration demand
 times m, plus the force terms, divided by A. The terms are added in the paper's order, so
 with ``m = A = 1`` every result equals the printed form exactly (multiplying or dividing by
@@ -30,6 +34,21 @@ Gains: TypeAlias = 'ControllerConfig | SimpleNamespace'
 
 MODES_WITH_ESTIMATE = ('adaptive', 'adaptive_predictive')
 PREDICTIVE_MODES = ('predictive', 'adaptive_predictive')
+
+
+def clamp(gains: Gains, value: float) -> float:
+    """
+    Return min(max(value, pressure_min), pressure_max), the saturation of one command.
+
+    Written as the comparisons Python's ``min`` and ``max`` make (``max(v, lo)`` is ``lo`` only
+    when ``lo > v``), so a NaN passes through unchanged here, in Python and compiled alike.
+
+    :param gains: controller gains (``pressure_min``, ``pressure_max`` as floats)
+    :param value: the unsaturated command (Pa)
+    :returns: the saturated command (Pa)
+    """
+    low = gains.pressure_min if gains.pressure_min > value else value
+    return gains.pressure_max if gains.pressure_max < low else low
 
 
 def control_law(gains: Gains, x1: Number, x2: Number, x1_ref: Number, x2_ref: Number,
@@ -95,7 +114,7 @@ def estimator_update(gains: Gains, pressure: Number, d_hat: Number, x2: Number) 
 
 def command(gains: Gains, mode: str, steps: int, x1: Number, x2: Number, d_hat: Number,
             refs: Sequence[Series], issued: 'Sequence[float] | np.ndarray | None',
-            saturate: Callable[[Number], Number]) -> Number:
+            saturate: Callable[[Gains, Number], Number]) -> Number:
     """
     Compute u_k for one of the four controllers.
 
@@ -115,7 +134,8 @@ def command(gains: Gains, mode: str, steps: int, x1: Number, x2: Number, d_hat: 
     :param refs: (x1D, x2D, x3D) sequences; element i is the reference at t_k + i T, and the
         last element is held beyond the end
     :param issued: ``None``, or the sequence u_{k-N} .. u_{k-1}
-    :param saturate: the pressure saturation, a function of one argument
+    :param saturate: the pressure saturation, ``saturate(gains, value)`` (:func:`clamp` or
+        an equivalent)
     :returns: u_k (Pa), saturated
     """
     x1_refs, x2_refs, x3_refs = refs
@@ -129,8 +149,8 @@ def command(gains: Gains, mode: str, steps: int, x1: Number, x2: Number, d_hat: 
                 j = i if i < last else last
                 force = disturbance_estimate(gains, d_hat, x2) if adaptive \
                     else gains.known_disturbance
-                pressure = saturate(control_law(gains, x1, x2, x1_refs[j], x2_refs[j],
-                                                x3_refs[j], force))
+                pressure = saturate(gains, control_law(gains, x1, x2, x1_refs[j], x2_refs[j],
+                                                       x3_refs[j], force))
             else:
                 pressure = issued[i]
             if adaptive:
@@ -145,4 +165,5 @@ def command(gains: Gains, mode: str, steps: int, x1: Number, x2: Number, d_hat: 
     else:
         j = 0
     force = disturbance_estimate(gains, d_hat, x2) if adaptive else gains.known_disturbance
-    return saturate(control_law(gains, x1, x2, x1_refs[j], x2_refs[j], x3_refs[j], force))
+    return saturate(gains, control_law(gains, x1, x2, x1_refs[j], x2_refs[j], x3_refs[j],
+                                       force))

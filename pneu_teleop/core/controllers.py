@@ -21,7 +21,7 @@ import math
 from typing import Callable, Sequence
 
 from pneu_teleop.core.control_laws import (
-    command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
+    clamp, command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
 from pneu_teleop.core.node_configs import ControllerConfig
 from pneu_teleop.core.parameters import MAX_DELAY_STEPS
 
@@ -29,20 +29,23 @@ from pneu_teleop.core.parameters import MAX_DELAY_STEPS
 BLEND_FLOOR = 1e-9
 
 
-def saturation(low: float, high: float) -> Callable[[float], float]:
+def saturation(low: float, high: float) -> Callable[[object, float], float]:
     """
-    Return the pressure saturation as a function (the identity when unbounded).
+    Return the pressure saturation as a function ``saturate(gains, value)``.
+
+    It is :func:`~pneu_teleop.core.control_laws.clamp`, or the identity when unbounded
+    (which clamp then is too, bit for bit: this only saves the comparisons).
 
     :param low: pressure_min (Pa)
     :param high: pressure_max (Pa)
-    :returns: a function of one float
+    :returns: a function of the gains and one float
     """
     if low == -math.inf and high == math.inf:
         return _identity
-    return lambda value: min(max(value, low), high)
+    return clamp
 
 
-def _identity(value):
+def _identity(gains, value):
     return value
 
 
@@ -114,7 +117,7 @@ class Controller:
         config = self.config
         pressure = self._law(config, x1, x2, refs)
         if self._blend != 0.0:
-            pressure = self._saturate(pressure + self._blend)
+            pressure = self._saturate(config, pressure + self._blend)
             self._blend *= self._decay
             if abs(self._blend) < BLEND_FLOOR:
                 self._blend = 0.0

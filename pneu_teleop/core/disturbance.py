@@ -61,7 +61,8 @@ def square_sign(t: float, frequency: float) -> float:
     :param frequency: f (Hz)
     :returns: 1.0, -1.0 or 0.0
     """
-    phase = math.fmod(t * frequency, 1.0)
+    # fmod(f t, 1), exact; Python's % is fmod for f t >= 0, and numba compiles % (not fmod)
+    phase = (t * frequency) % 1.0
     if phase == 0.0 or phase == 0.5:
         return 0.0
     return 1.0 if phase < 0.5 else -1.0
@@ -120,12 +121,7 @@ class Disturbance:
         :param t: time (s)
         :returns: d (N)
         """
-        total = self.offset + self.stiffness * x1 + self.damping * x2
-        if self.square_amplitude != 0.0:
-            total = total + self.square_amplitude * square_sign(t, self.square_frequency)
-        if self.layer_count:
-            total = total + self.tissue_force(x1, x2)
-        return total
+        return interaction_force(self, self.punctured, self.deepest, x1, x2, t)
 
     def tissue_force(self, x1: float, x2: float) -> float:
         """
@@ -135,19 +131,7 @@ class Disturbance:
         :param x2: rate (m/s)
         :returns: force (N)
         """
-        layers = self.punctured
-        surface = self.depths[layers]
-        elastic = self.layer_stiffness[layers] * (x1 - surface) if x1 > surface else 0.0
-        cutting = 0.0
-        if layers >= 1 and x2 > 0.0 and x1 >= self.deepest and x1 <= surface:
-            cutting = self.cutting_force[layers - 1]
-        stiction = min(max(x2 / self.friction_velocity, -1.0), 1.0)
-        friction = 0.0
-        for j in range(layers):
-            length = min(max(x1 - self.depths[j], 0.0), self.thickness[j])
-            friction = friction + length * (self.friction[j] * stiction
-                                            + self.viscous_friction[j] * x2)
-        return elastic + cutting + friction
+        return tissue_force(self, self.punctured, self.deepest, x1, x2)
 
     def advance(self, x1: float) -> None:
         """
@@ -155,13 +139,82 @@ class Disturbance:
 
         :param x1: the new depth (m)
         """
-        layers = self.punctured
-        surface = self.depths[layers]
-        if x1 > surface and self.layer_stiffness[layers] * (x1 - surface) >= \
-                self.puncture_force[layers]:
-            self.punctured = layers + 1
-        if self.punctured >= 1 and x1 > self.deepest:
-            self.deepest = x1
+        self.punctured, self.deepest = puncture(self, self.punctured, self.deepest, x1)
+
+
+# The model as plain functions of a parameter object (a Disturbance, or the named tuple of
+# arrays the numba engine compiles them with) and the puncture state (layers, x_max).
+
+def interaction_force(model, punctured: int, deepest: float, x1: float, x2: float,
+                      t: float) -> float:
+    """
+    Evaluate d for a puncture state (no state change).
+
+    :param model: the model's parameters (the attributes of :class:`Disturbance`)
+    :param punctured: layers punctured so far
+    :param deepest: x_max (m)
+    :param x1: depth (m)
+    :param x2: rate (m/s)
+    :param t: time (s)
+    :returns: d (N)
+    """
+    total = model.offset + model.stiffness * x1 + model.damping * x2
+    if model.square_amplitude != 0.0:
+        total = total + model.square_amplitude * square_sign(t, model.square_frequency)
+    if model.layer_count:
+        total = total + tissue_force(model, punctured, deepest, x1, x2)
+    return total
+
+
+def tissue_force(model, punctured: int, deepest: float, x1: float, x2: float) -> float:
+    """
+    Evaluate the layered needle model alone (elastic + cutting + friction).
+
+    :param model: the model's parameters (the attributes of :class:`Disturbance`)
+    :param punctured: layers punctured so far
+    :param deepest: x_max (m)
+    :param x1: depth (m)
+    :param x2: rate (m/s)
+    :returns: force (N)
+    """
+    layers = punctured
+    surface = model.depths[layers]
+    elastic = model.layer_stiffness[layers] * (x1 - surface) if x1 > surface else 0.0
+    cutting = 0.0
+    if layers >= 1 and x2 > 0.0 and x1 >= deepest and x1 <= surface:
+        cutting = model.cutting_force[layers - 1]
+    ratio = x2 / model.friction_velocity
+    # min(max(ratio, -1.0), 1.0), as the comparisons Python makes (see control_laws.clamp)
+    ratio = -1.0 if -1.0 > ratio else ratio
+    stiction = 1.0 if 1.0 < ratio else ratio
+    friction = 0.0
+    for j in range(layers):
+        inside = x1 - model.depths[j]
+        inside = 0.0 if 0.0 > inside else inside
+        length = model.thickness[j] if model.thickness[j] < inside else inside
+        friction = friction + length * (model.friction[j] * stiction
+                                        + model.viscous_friction[j] * x2)
+    return elastic + cutting + friction
+
+
+def puncture(model, punctured: int, deepest: float, x1: float) -> tuple[int, float]:
+    """
+    Return the puncture state after the tip moved to x1.
+
+    :param model: the model's parameters (the attributes of :class:`Disturbance`)
+    :param punctured: layers punctured so far
+    :param deepest: x_max (m)
+    :param x1: the new depth (m)
+    :returns: (punctured, deepest) after the move
+    """
+    layers = punctured
+    surface = model.depths[layers]
+    if x1 > surface and model.layer_stiffness[layers] * (x1 - surface) >= \
+            model.puncture_force[layers]:
+        punctured = layers + 1
+    if punctured >= 1 and x1 > deepest:
+        deepest = x1
+    return punctured, deepest
 
 
 class DisturbanceArray:

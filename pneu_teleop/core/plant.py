@@ -10,7 +10,8 @@ index is negative), held constant over the sample, where ``D_k`` is ``delay_step
 
 import numpy as np
 
-from pneu_teleop.core.disturbance import Disturbance, DisturbanceArray, square_sign
+from pneu_teleop.core.disturbance import (
+    Disturbance, DisturbanceArray, interaction_force, puncture, square_sign)
 
 
 class DelaySchedule:
@@ -157,33 +158,54 @@ class Plant:
         :param applied: the pressure acting over the sample (Pa, gauge)
         """
         config = self.config
-        h = self.step
-        gain = self.gain
-        damping = config.damping
-        thrust = config.piston_area * applied
-        x1, x2 = self.x1, self.x2
         dist = self.disturbance
-        if dist.linear_only:
-            offset, stiffness, force_damping = dist.offset, dist.stiffness, dist.damping
-            for _ in range(self.substeps):
-                d = offset + stiffness * x1 + force_damping * x2
-                x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
-        elif dist.layer_count == 0:
-            # the same operations as Disturbance.force, inlined (no tissue layers)
-            offset, stiffness, force_damping = dist.offset, dist.stiffness, dist.damping
-            amplitude, frequency = dist.square_amplitude, dist.square_frequency
-            start = k * config.sample_period
-            for j in range(self.substeps):
-                d = offset + stiffness * x1 + force_damping * x2 + \
-                    amplitude * square_sign(start + j * h, frequency)
-                x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
-        else:
-            start = k * config.sample_period
-            for j in range(self.substeps):
-                d = dist.force(x1, x2, start + j * h)
-                x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
-                dist.advance(x1)
-        self.x1, self.x2 = x1, x2
+        self.x1, self.x2, dist.punctured, dist.deepest = euler_substeps(
+            dist, dist.punctured, dist.deepest, self.x1, self.x2, config.piston_area * applied,
+            self.step, self.gain, config.damping, k * config.sample_period, self.substeps)
+
+
+def euler_substeps(model, punctured: int, deepest: float, x1: float, x2: float,
+                   thrust: float, h: float, gain: float, damping: float, start: float,
+                   substeps: int) -> tuple[float, float, int, float]:
+    """
+    Integrate one sample: ``substeps`` explicit Euler steps of Eq. 1 with the thrust held.
+
+    A plain function of floats (the numba engine compiles this very source): ``model`` holds
+    the disturbance's parameters (a :class:`~pneu_teleop.core.disturbance.Disturbance`, or the
+    engine's named tuple), the puncture state is passed in and returned.
+
+    :param model: the disturbance parameters
+    :param punctured: layers punctured so far
+    :param deepest: x_max (m)
+    :param x1: position at t_k (m)
+    :param x2: rate at t_k (m/s)
+    :param thrust: A u, the force of the applied pressure (N)
+    :param h: the integration step (s)
+    :param gain: h / m
+    :param damping: b (N s/m)
+    :param start: t_k (s)
+    :param substeps: how many steps
+    :returns: (x1, x2, punctured, deepest) at t_{k+1}
+    """
+    if model.linear_only:
+        offset, stiffness, force_damping = model.offset, model.stiffness, model.damping
+        for _ in range(substeps):
+            d = offset + stiffness * x1 + force_damping * x2
+            x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
+    elif model.layer_count == 0:
+        # the same operations as interaction_force, inlined (no tissue layers)
+        offset, stiffness, force_damping = model.offset, model.stiffness, model.damping
+        amplitude, frequency = model.square_amplitude, model.square_frequency
+        for j in range(substeps):
+            d = offset + stiffness * x1 + force_damping * x2 + \
+                amplitude * square_sign(start + j * h, frequency)
+            x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
+    else:
+        for j in range(substeps):
+            d = interaction_force(model, punctured, deepest, x1, x2, start + j * h)
+            x1, x2 = x1 + x2 * h, x2 + (thrust - d - damping * x2) * gain
+            punctured, deepest = puncture(model, punctured, deepest, x1)
+    return x1, x2, punctured, deepest
 
 
 class PlantArray:
