@@ -1,14 +1,18 @@
 """
-The batch engine: many scenarios at once, vectorised with numpy across scenarios.
+The batch engine: many scenarios at once, compiled or vectorised.
 
-Scenarios are grouped by what fixes the shape of the computation (sample period, substeps,
-run length, preview, controller mode, nominal N, predictor inputs, number of tissue layers,
-square wave on or off); within a group every per-scenario number (gains, masses,
-disturbance terms, delays, seeds) is an array element. The control laws are the very
-functions the scalar controller calls (:mod:`pneu_teleop.core.control_laws`), and the plant
-and disturbance are element-wise twins of the scalar ones, with the operations in the same
-order, so each scenario's trajectories equal :func:`~pneu_teleop.core.simulation.simulate`
-to the last bit (the test suite checks this).
+Two engines give the same results. The compiled one (the default,
+:mod:`pneu_teleop.core.batch_jit`) runs each scenario's closed loop as one numba kernel that
+calls the scalar path's own functions. The numpy one (the fallback when numba is missing or
+fails, or on request with ``PNEU_TELEOP_BATCH_ENGINE=numpy``) groups scenarios by what fixes
+the shape of the computation (sample period, substeps, run length, preview, controller mode,
+nominal N, predictor inputs, number of tissue layers, square wave on or off); within a group
+every per-scenario number (gains, masses, disturbance terms, delays, seeds) is an array
+element. The control laws are the very functions the scalar controller calls
+(:mod:`pneu_teleop.core.control_laws`), and the plant and disturbance are element-wise twins of
+the scalar ones, with the operations in the same order. Either way each scenario's
+trajectories equal :func:`~pneu_teleop.core.simulation.simulate` to the last bit (the test
+suite checks this).
 """
 
 import multiprocessing

@@ -29,6 +29,13 @@ import warnings
 import numpy as np
 
 from pneu_teleop.core import control_laws, disturbance, plant
+# The loop's callees, as globals: ``clamp`` is handed on to ``command`` as its ``saturate``;
+# a registered function is a compile-time constant there, where a dispatcher passed as a
+# value would be a run-time address, which numba refuses to cache.
+from pneu_teleop.core.control_laws import (
+    clamp, command, disturbance_estimate as estimate, estimator_update as update)
+from pneu_teleop.core.disturbance import interaction_force as force_at
+from pneu_teleop.core.plant import euler_substeps as substeps_of
 
 Gains = collections.namedtuple('Gains', (
     'c1', 'c2', 'c3', 'damping', 'mass', 'piston_area', 'known_disturbance', 'pressure_min',
@@ -44,6 +51,7 @@ SHARED = {control_laws: ('clamp', 'control_law', 'disturbance_estimate', 'innova
           disturbance: ('square_sign', 'interaction_force', 'tissue_force', 'puncture'),
           plant: ('euler_substeps',)}
 
+_registered = []  # once per process: numba keeps every registration
 _state = types.SimpleNamespace(kernel=None, tried=False, compile_seconds=None, cached=None)
 
 
@@ -95,6 +103,9 @@ def _register_shared(numba):
     # register_jitable leaves each function as it is for Python and lets compiled code call
     # it: numba compiles the function's own source, its callees resolved the same way.
     from numba.extending import register_jitable
+    if _registered:
+        return
+    _registered.append(True)
     for module, names in SHARED.items():
         for name in names:
             register_jitable(getattr(module, name))
@@ -109,17 +120,7 @@ def _digest():
 def _build():
     import numba
     _register_shared(numba)
-    template = _closed_loop(_digest())
-    # The callees are globals of the loop. ``clamp`` is handed on to ``command`` as its
-    # ``saturate``: a registered function is a compile-time constant, where a dispatcher passed
-    # as a value would be a run-time address, which numba refuses to cache.
-    names = {'__name__': __name__, 'np': np, 'command': control_laws.command,
-             'estimate': control_laws.disturbance_estimate,
-             'update': control_laws.estimator_update, 'clamp': control_laws.clamp,
-             'force_at': disturbance.interaction_force, 'substeps_of': plant.euler_substeps}
-    loop = types.FunctionType(template.__code__, names, template.__name__, None,
-                              template.__closure__)
-    loop.__qualname__, loop.__module__ = template.__qualname__, __name__
+    loop = _closed_loop(_digest())
     try:
         compiled = numba.njit(cache=True)(loop)
     except RuntimeError:  # no writable cache location: compile for this process only
