@@ -182,7 +182,7 @@ from pneu_teleop.core import batch_jit
 def not_writable(self):  # what numba meets in a read-only installed package
     raise PermissionError(self._cache_path)
 
-caching._InTreeCacheLocator.ensure_cache_path = not_writable
+caching.InTreeCacheLocator.ensure_cache_path = not_writable
 assert batch_jit.kernel() is not None
 report = batch_jit.compile_report()
 print(report['from_cache'], round(report['seconds'], 2))
