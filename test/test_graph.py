@@ -2,7 +2,8 @@
 Whole-graph tests over real DDS on loopback (private ROS_DOMAIN_ID, LOCALHOST discovery).
 
 - lockstep equals offline, bit for bit, for the eight paper scenarios and the robustness
-  one, with one process per node and composed;
+  one, with one process per node and composed (with in-process delivery and without): so
+  the two composed runs are identical too;
 - real-time runs reach the offline stability verdicts, with metrics within tolerances;
 - a killed master or plant leaves the actuator at the safe pressure within the timeout, the
   fault latched, reset only by the service.
@@ -86,12 +87,19 @@ def _cmdline(pid):
         return ''
 
 
-@pytest.mark.parametrize('composed', [False, True], ids=['processes', 'composed'])
+# composed: in-process delivery (the default) and through the middleware (intra_process off)
+LAYOUTS = {'processes': (False, True), 'composed': (True, True),
+           'composed-middleware': (True, False)}
+
+
+@pytest.mark.parametrize('layout', LAYOUTS)
 @pytest.mark.parametrize('path', PAPER, ids=lambda p: p.stem)
-def test_lockstep_equals_offline_bit_for_bit(tmp_path, path, composed):
+def test_lockstep_equals_offline_bit_for_bit(tmp_path, path, layout):
     scenario = load_scenario(path)
     offline = simulate(scenario).trajectories
-    run = run_graph(scenario, lockstep=True, composed=composed, log_dir=tmp_path)
+    composed, intra_process = LAYOUTS[layout]
+    run = run_graph(scenario, lockstep=True, composed=composed, log_dir=tmp_path,
+                    extra_parameters={'intra_process': intra_process})
     assert run.missing == {}
     for name in ('x1', 'command', 'estimate', 'x1_ref'):
         assert np.array_equal(getattr(run, name), getattr(offline, name)), name

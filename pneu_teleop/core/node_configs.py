@@ -159,6 +159,7 @@ class RunSettings:
     lockstep_timeout: float = _default(param_table.CONTROLLER, 'lockstep_timeout')
     stats_window: int = _default(param_table.CONTROLLER, 'stats_window')
     executor: str = _default(param_table.CONTROLLER, 'executor')
+    intra_process: bool = _default(param_table.CONTROLLER, 'intra_process')
     realtime_priority: int = _default(param_table.CONTROLLER, 'realtime_priority')
 
 

@@ -199,6 +199,10 @@ SHARED_PARAMS = (
     _p('executor', STRING, 'events', '',
        'rclpy executor of the process (events = rclpy.experimental.EventsExecutor)',
        choices=EXECUTORS, read_only=True),
+    _p('intra_process', BOOL, True, '',
+       'Composed graph: the control topics go directly between the nodes of the process '
+       '(the same bytes; to the middleware only for subscribers outside it); no effect with '
+       'one node per process or the multi_threaded executor', read_only=True),
     _p('realtime_priority', INTEGER, 0, '',
        'SCHED_FIFO priority of the process, 1-99 (0: normal scheduling); warned about and '
        'ignored when not permitted', low=0, high=99, read_only=True),

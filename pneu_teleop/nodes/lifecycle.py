@@ -73,7 +73,7 @@ def _threads():
     return [own] + others
 
 
-def run_nodes(factories, args=None):
+def run_nodes(factories, args=None, bus=None):
     """
     Run nodes in this process with one executor: the Jazzy life cycle.
 
@@ -86,6 +86,8 @@ def run_nodes(factories, args=None):
 
     :param factories: callables that create the nodes (each given no arguments)
     :param args: command-line arguments (``--ros-args ...``); default ``sys.argv``
+    :param bus: the :class:`~pneu_teleop.nodes.intra_process.LocalBus` the factories gave
+        the nodes (composed), run on the process's executor
     :returns: the exit code (1 when a node's parameters are invalid)
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -109,6 +111,8 @@ def run_nodes(factories, args=None):
         executor = make_executor(first.run.executor)
         for node in nodes:
             executor.add_node(node)
+        if bus is not None:
+            bus.attach(executor)
         while not stop.done():
             # with no timeout, this rclpy's EventsExecutor blocks and runs no callback
             executor.spin_until_future_complete(stop, timeout_sec=1.0)

@@ -16,6 +16,8 @@ from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.node_configs import run_settings
 from pneu_teleop.interface.stamps import to_ns
+from pneu_teleop.interface.topics import TOPICS
+from pneu_teleop.nodes.intra_process import LocalSubscription
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
 from rclpy.clock import Clock, ClockType
@@ -66,13 +68,21 @@ class TeleopNode(Node):
     values into the node's configuration, raising :class:`ConfigError`), and implement
     :meth:`apply` (take a new configuration, between cycles).
 
+    The control topics (DESIGN 3) go through ``local_bus`` when one is given and
+    ``intra_process`` is true (composed, single-threaded executor): see
+    :mod:`pneu_teleop.nodes.intra_process`.
+
+    :param local_bus: the process's :class:`~pneu_teleop.nodes.intra_process.LocalBus`, or
+        ``None`` (one node per process)
     :param kwargs: passed to :class:`rclpy.node.Node` (context, parameter_overrides, ...)
     """
 
     NODE = ''
     BUILDER = None
 
-    def __init__(self, **kwargs):
+    def __init__(self, local_bus=None, **kwargs):
+        self.bus = None  # until the parameters say whether it is used
+        self.local_publishers = []
         super().__init__(self.NODE, **kwargs)
         self.specs = param_table.node_specs(self.NODE)
         self._declare()
@@ -82,12 +92,56 @@ class TeleopNode(Node):
         self.period = self.run.sample_period
         self.period_ns = to_ns(self.period)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.run.intra_process and self.run.executor != 'multi_threaded':
+            self.bus = local_bus
         self.counters = {'rejected_inputs': 0, 'stale_events': 0}
         self.stop_request = None  # a Future that ends the process's spin, set by run_nodes
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._accepted)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
+
+    # endpoints: in-process for the control topics when the process has a bus ----------
+    def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
+        """
+        Create a publisher; on a control topic with a bus, a :class:`LocalPublisher`.
+
+        :returns: the publisher (rclpy's, or the local wrapper around it)
+        """
+        publisher = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        if self.bus is None or publisher.topic_name not in _CONTROL_TOPICS:
+            return publisher
+        local = self.bus.add_publisher(self, publisher, publisher.topic_name)
+        self.local_publishers.append(local)
+        return local
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        """
+        Create a subscription; on a control topic with a bus, a :class:`LocalSubscription`.
+
+        :returns: the subscription (rclpy's, or the local one)
+        """
+        name = self.resolve_topic_name(topic)
+        if self.bus is None or name not in _CONTROL_TOPICS:
+            return super().create_subscription(msg_type, topic, callback, qos_profile, **kwargs)
+
+        def make_reader():
+            return super(TeleopNode, self).create_subscription(
+                msg_type, topic, callback, qos_profile, **kwargs)
+        return self.bus.add_subscription(self, msg_type, name, callback, qos_profile,
+                                         kwargs.get('raw', False), make_reader)
+
+    def destroy_subscription(self, subscription):
+        """
+        Destroy a subscription, local or not.
+
+        :param subscription: as returned by :meth:`create_subscription`
+        :returns: True when it existed
+        """
+        if isinstance(subscription, LocalSubscription):
+            self.bus.remove_subscription(subscription)
+            return True
+        return super().destroy_subscription(subscription)
 
     # parameters -----------------------------------------------------------------------
     def _declare(self):
@@ -201,8 +255,10 @@ class TeleopNode(Node):
         level, message = self.diagnostic_level()
         status = DiagnosticStatus(level=level, name=f'pneu_teleop/{self.get_name()}',
                                   message=message, hardware_id='pneu_teleop')
-        status.values = [KeyValue(key=key, value=_format(value))
-                         for key, value in self.diagnostic_values().items()]
+        values = self.diagnostic_values()
+        for local in self.local_publishers:  # what went to subscribers outside the process
+            values[f'middleware_publications {local.topic}'] = local.middleware_publications
+        status.values = [KeyValue(key=key, value=_format(value)) for key, value in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics.publish(array)
@@ -217,6 +273,9 @@ class TeleopNode(Node):
 
     def on_shutdown(self):
         """Publish whatever leaves the actuator safe (subclasses that command pressure)."""
+
+
+_CONTROL_TOPICS = frozenset(TOPICS.values())
 
 
 def _format(value):
