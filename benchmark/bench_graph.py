@@ -163,10 +163,11 @@ def lockstep(args, work):
                                    ('one process per node', False, True)):
         observed = lockstep_speed.with_observer(args.lockstep_seconds, composed, intra,
                                                 work / f'lockstep_observed_{composed}_{intra}')
-        alone = lockstep_speed.alone(args.lockstep_seconds, composed, intra,
-                                     work / f'lockstep_alone_{composed}_{intra}')
+        alone, cores = lockstep_speed.alone(args.lockstep_seconds, composed, intra,
+                                            work / f'lockstep_alone_{composed}_{intra}')
         print(f'  {label:34s} with the run observer {observed:6.2f}x   without external '
-              f'subscribers {alone or 0.0:6.2f}x', flush=True)
+              f'subscribers {alone or 0.0:6.2f}x on {cores or 0.0:.2f} cores '
+              f'({(alone or 0.0) / (cores or 1.0):.2f}x per core)', flush=True)
 
 
 def main():

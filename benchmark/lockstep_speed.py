@@ -16,7 +16,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from pneu_teleop.core.config import load_scenario, with_overrides
 from pneu_teleop.graph_run import MODULES, run_graph, write_parameter_file
-from pneu_teleop.processes import start_process, stop_processes
+from pneu_teleop.processes import cpu_seconds, start_process, stop_processes
 from pneu_teleop.runs import take_diagnostics
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -43,7 +43,7 @@ def alone(seconds, composed, intra_process, work):
     Return the lockstep speed of the graph with no subscriber outside it.
 
     :param seconds: wall-clock seconds to measure over
-    :returns: simulated seconds per wall-clock second
+    :returns: (simulated seconds per wall-clock second, CPU of the graph in cores)
     """
     work = pathlib.Path(work)
     work.mkdir(parents=True, exist_ok=True)
@@ -58,14 +58,15 @@ def alone(seconds, composed, intra_process, work):
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node('bench_lockstep_diagnostics', context=context)
-    seen = []  # (receive time, plant sample)
+    seen = []  # (receive time, plant sample, CPU seconds of the graph's processes)
 
     def on_diagnostics(message):
         figures = {}
         take_diagnostics(message, figures)
         plant = figures.get('plant_simulator')
         if plant and plant.get('sample', 0) > 0:
-            seen.append((time.monotonic(), plant['sample']))
+            cpu = sum(cpu_seconds(p.pid) or 0.0 for p in processes.values())
+            seen.append((time.monotonic(), plant['sample'], cpu))
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     executor = EventsExecutor(context=context)
@@ -84,7 +85,7 @@ def alone(seconds, composed, intra_process, work):
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     if len(seen) < 2:
-        return None
-    (t0, k0), (t1, k1) = seen[0], seen[-1]
+        return None, None
+    (t0, k0, cpu0), (t1, k1, cpu1) = seen[0], seen[-1]
     period = scenario(1.0).sample_period
-    return (k1 - k0) * period / (t1 - t0)
+    return (k1 - k0) * period / (t1 - t0), (cpu1 - cpu0) / (t1 - t0)

@@ -54,8 +54,7 @@ class Bus:
         self.executor.add_node(self.node)
 
     def publisher(self, topic):
-        rclpy_publisher = self.node.create_publisher(JointState, topic, record_qos(True))
-        return self.bus.add_publisher(self.node, rclpy_publisher, topic)
+        return self.bus.add_publisher(self.node, JointState, topic, record_qos(True))
 
     def subscription(self, topic, callback, depth):
         def make_reader():
@@ -83,8 +82,10 @@ def bus(context):
 def test_depth_and_order_are_kept(bus):
     shallow, deep = [], []
     bus.subscription('/t', lambda data: shallow.append(stamp_of(data)), 3)
-    bus.subscription('/t', lambda data: deep.append(stamp_of(data)), 20_000)
+    first = bus.subscription('/t', lambda data: deep.append(stamp_of(data)), 20_000)
+    assert first.reader is not None  # no publisher in the process yet: the middleware's
     publisher = bus.publisher('/t')
+    assert first.reader is None  # served in-process now, never twice
     for k in range(5):  # before the executor runs: the shallow queue keeps the newest 3
         publisher.publish(sample(k))
     bus.bus.attach(bus.executor)
@@ -130,8 +131,9 @@ def test_deliveries_never_nest_and_timers_run_between_them(bus):
 def test_middleware_only_for_external_subscribers_who_get_every_sample_from_their_match(bus):
     topic = TOPICS['state']
     local = []
+    publisher = bus.publisher(topic)  # first: the subscription never has a reader of its own
     bus.subscription(topic, lambda data: local.append(stamp_of(data)), 20_000)
-    publisher = bus.publisher(topic)
+    assert bus.bus.subscriptions[topic][0].reader is None
     bus.bus.attach(bus.executor)
     k = 0
 
@@ -164,8 +166,7 @@ def test_middleware_only_for_external_subscribers_who_get_every_sample_from_thei
                    'every sample outside')
         assert external.received == list(range(first, last + 1))  # every one from its match
         external.leave()
-        bus.spin_until(lambda: publisher.publisher.get_subscription_count() == 0,
-                       'the external reader to leave')
+        bus.spin_until(lambda: publisher.external == 0, 'the external reader to leave')
         published = publisher.middleware_publications
         publish(100)
         assert publisher.middleware_publications == published  # it left: no more copies

@@ -109,9 +109,10 @@ class ControllerNode(TeleopNode):
             self._publish(answer.stamp, answer.command, answer.estimate)
             if answer.reason in LOOP_REASONS:
                 now = self.monotonic()
-                latency = self.get_clock().now().nanoseconds - answer.stamp
-                self.loop.tick(now, duration=now - started,
-                               latency=latency * 1e-9 if not self.lockstep else None)
+                # sim time has no latency to speak of (and reading the clock costs)
+                latency = None if self.lockstep else \
+                    (self.get_clock().now().nanoseconds - answer.stamp) * 1e-9
+                self.loop.tick(now, duration=now - started, latency=latency)
                 started = now  # the next answer's work starts here
 
     def _publish(self, stamp, command, estimate):

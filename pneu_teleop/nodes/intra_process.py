@@ -8,8 +8,9 @@ above zero, that is while a subscriber outside the process (recorder, run observ
 ``ros2 topic echo``, a live view) is matched. A local subscription has no middleware reader
 of its own once the topic has a publisher in the process (else that reader would be matched
 and receive every sample a second time), so the matched count is the external one; it is
-read at every publication, so a subscriber that matches mid-run gets every sample from its
-match on, and one that leaves stops the middleware copy. A subscription whose topic has no
+followed through the publisher's matched events, so a subscriber that matches mid-run gets
+every sample from the publisher's view of its match on, and one that leaves stops the
+middleware copy. A subscription whose topic has no
 publisher in the process keeps its middleware reader (a device, a replay in another
 process). Nothing crosses processes this way.
 
@@ -28,6 +29,8 @@ single-threaded executor (``events`` or ``single_threaded``).
 
 import collections
 
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
 # deliveries per executor task: long enough to amortise the task, short enough to let
@@ -57,16 +60,26 @@ class LocalBus:
             self._schedule()
 
     # endpoints ------------------------------------------------------------------------
-    def add_publisher(self, node, publisher, topic):
+    def add_publisher(self, node, msg_type, topic, qos, **kwargs):
         """
-        Wrap a node's publisher for in-process delivery.
+        Create a node's publisher for in-process delivery.
+
+        Its matched-subscription count is followed through the publisher's matched events
+        (read once at creation), not asked at each publication: asking costs a call into
+        the middleware per message.
 
         :param node: the rclpy node that owns it
-        :param publisher: the node's rclpy publisher
+        :param msg_type: the message type
         :param topic: its resolved topic name
+        :param qos: the rclpy QoS profile
+        :param kwargs: passed to ``rclpy.node.Node.create_publisher``
         :returns: the :class:`LocalPublisher`
         """
-        local = LocalPublisher(self, publisher, topic)
+        local = LocalPublisher(self, topic)
+        publisher = Node.create_publisher(
+            node, msg_type, topic, qos,
+            event_callbacks=PublisherEventCallbacks(matched=local.on_matched), **kwargs)
+        local.bind(publisher)
         self.publishers[topic].append(local)
         for subscription in self.subscriptions[topic]:
             subscription.drop_reader()  # served in-process from now on
@@ -144,15 +157,32 @@ class LocalPublisher:
     Anything else (``wait_for_all_acked``, ``topic_name``, ...) is the rclpy publisher's.
 
     :param bus: the process's :class:`LocalBus`
-    :param publisher: the rclpy publisher
     :param topic: the resolved topic name
     """
 
-    def __init__(self, bus, publisher, topic):
+    def __init__(self, bus, topic):
         self.bus = bus
-        self.publisher = publisher
         self.topic = topic
+        self.publisher = None
+        self.external = 0  # matched subscriptions: all outside the process
         self.middleware_publications = 0
+
+    def bind(self, publisher):
+        """
+        Take the rclpy publisher and its present matched count.
+
+        :param publisher: the rclpy publisher
+        """
+        self.publisher = publisher
+        self.external = publisher.get_subscription_count()
+
+    def on_matched(self, info):
+        """
+        Follow the matched count as subscribers come and go (the matched event).
+
+        :param info: the ``rmw_matched_status_t``
+        """
+        self.external = info.current_count
 
     def publish(self, message):
         """
@@ -164,7 +194,7 @@ class LocalPublisher:
             data = message if isinstance(message, (bytes, bytearray, memoryview)) \
                 else serialize_message(message)
             self.bus.deliver(self.topic, bytes(data))
-        if self.publisher.get_subscription_count() > 0:  # external readers only
+        if self.external > 0:
             self.publisher.publish(message)
             self.middleware_publications += 1
 

@@ -23,6 +23,8 @@ publishes one point.
 device mode it is forwarded to ``device_force_topic``.
 """
 
+import collections
+
 from geometry_msgs.msg import WrenchStamped
 from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.loop_stats import LoopStats
@@ -64,6 +66,7 @@ class MasterReferenceNode(TeleopNode):
             self.message = JointTrajectory(joint_names=[JOINT], points=[JointTrajectoryPoint(
                 positions=[0.0], velocities=[0.0], accelerations=[0.0])])
         self.window_codec = WindowCodec(points, self.period_ns)
+        self._forget_window()
         self.reference_pub = self.create_publisher(JointTrajectory, TOPICS['reference'],
                                                    publish_qos(self.lockstep))
         self.state_codec = StateCodec()
@@ -99,6 +102,11 @@ class MasterReferenceNode(TeleopNode):
             self.mapping.configure(config)
         else:
             self.reference = Reference(config)
+            self._forget_window()
+
+    def _forget_window(self):
+        self.window_columns = (collections.deque(), collections.deque(), collections.deque())
+        self.window_first = 0
 
     def publish_window(self, k, stamp):
         """
@@ -107,11 +115,32 @@ class MasterReferenceNode(TeleopNode):
         :param k: sample index of the window's first point
         :param stamp: its stamp (ns)
         """
-        at_sample = self.reference.at_sample
-        points = [at_sample(k + i) for i in range(self.window_codec.points)]
-        self.reference_pub.publish(self.window_codec.encode(
-            stamp, [p[0] for p in points], [p[1] for p in points], [p[2] for p in points]))
+        columns = self._window_points(k)
+        self.reference_pub.publish(self.window_codec.encode(stamp, *columns))
         self.published_up_to = k
+
+    def _window_points(self, k):
+        """
+        Return the columns (x1D, x2D, x3D) of samples k .. k + preview_steps.
+
+        Consecutive windows share all their points but one: the points already computed are
+        kept (a sliding window), so each sample's reference is computed once, not
+        preview_steps + 1 times. A window that does not follow on starts it afresh.
+        """
+        columns, first = self.window_columns, self.window_first
+        if not first <= k <= first + len(columns[0]):
+            for column in columns:
+                column.clear()
+            first = k
+        for _ in range(k - first):
+            for column in columns:
+                column.popleft()
+        at_sample = self.reference.at_sample
+        for j in range(k + len(columns[0]), k + self.window_codec.points):
+            for column, value in zip(columns, at_sample(j)):
+                column.append(value)
+        self.window_first = k
+        return columns
 
     # scripted ---------------------------------------------------------------------------
     def on_state_bytes(self, data):

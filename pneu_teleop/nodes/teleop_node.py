@@ -108,10 +108,10 @@ class TeleopNode(Node):
 
         :returns: the publisher (rclpy's, or the local wrapper around it)
         """
-        publisher = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
-        if self.bus is None or publisher.topic_name not in _CONTROL_TOPICS:
-            return publisher
-        local = self.bus.add_publisher(self, publisher, publisher.topic_name)
+        name = self.resolve_topic_name(topic)
+        if self.bus is None or name not in _CONTROL_TOPICS:
+            return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        local = self.bus.add_publisher(self, msg_type, name, qos_profile, **kwargs)
         self.local_publishers.append(local)
         return local
 
