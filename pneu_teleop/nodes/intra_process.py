@@ -46,7 +46,8 @@ class LocalBus:
         self.subscriptions = collections.defaultdict(list)
         self.pending = collections.deque()  # local subscriptions, one entry per message
         self.executor = None
-        self.scheduled = False
+        self.task = None  # the delivery task the executor holds, if any
+        self.closed = False
         self.delivered = 0
 
     def attach(self, executor):
@@ -58,6 +59,20 @@ class LocalBus:
         self.executor = executor
         if self.pending:
             self._schedule()
+
+    def close(self, limit=0.5):
+        """
+        Stop delivering, and let the executor finish the task it holds (on the way out).
+
+        A task left pending makes this rclpy's EventsExecutor take about a second to shut
+        down, which a loaded machine stretches past the process's teardown limit.
+
+        :param limit: seconds to spin for that task at most
+        """
+        self.closed = True
+        self.pending.clear()
+        if self.task is not None and not self.task.done() and self.executor is not None:
+            self.executor.spin_until_future_complete(self.task, timeout_sec=limit)
 
     # endpoints ------------------------------------------------------------------------
     def add_publisher(self, node, msg_type, topic, qos, **kwargs):
@@ -124,14 +139,13 @@ class LocalBus:
         """
         for subscription in self.subscriptions[topic]:
             subscription.push(data)
-        if not self.scheduled and self.pending:
+        if self.task is None and self.pending:
             self._schedule()
 
     def _schedule(self):
-        if self.executor is None:
-            return  # attach() schedules what is queued
-        self.scheduled = True
-        self.executor.create_task(self._run)
+        if self.executor is None or self.closed:
+            return  # attach() schedules what is queued; close() ends deliveries
+        self.task = self.executor.create_task(self._run)
 
     def _run(self):
         """Deliver up to BATCH queued messages (an executor task), then yield."""
@@ -145,7 +159,7 @@ class LocalBus:
                     count += 1
         finally:
             self.delivered += count
-            self.scheduled = False
+            self.task = None
             if pending:
                 self._schedule()
 

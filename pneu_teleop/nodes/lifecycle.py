@@ -126,6 +126,8 @@ def run_nodes(factories, args=None, bus=None):
         # down (seen once under heavy load), dump every thread's stack to the log and exit
         for node in nodes:
             node.on_shutdown()
+        if bus is not None and executor is not None:
+            bus.close()  # the safe outputs went to the middleware; nothing local is left
         faulthandler.dump_traceback_later(TEARDOWN_LIMIT, exit=True)
         for node in nodes:
             node.destroy_node()
