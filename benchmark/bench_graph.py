@@ -56,8 +56,8 @@ def _pair(first, second, seconds, priority):
     cpu = [100.0 * (cpu_seconds(p.pid) - start[p.pid]) / elapsed for p in processes]
     for process in processes:
         process.send_signal(signal.SIGINT)
-    figures = [json.loads(p.communicate(timeout=20)[0].strip().splitlines()[-1])
-               for p in processes]
+    outputs = [p.communicate(timeout=20)[0].strip().splitlines() for p in processes]
+    figures = [json.loads(lines[-1]) if lines else {} for lines in outputs]  # pong: none
     return figures, cpu
 
 
