@@ -166,7 +166,8 @@ def test_middleware_only_for_external_subscribers_who_get_every_sample_from_thei
                    'every sample outside')
         assert external.received == list(range(first, last + 1))  # every one from its match
         external.leave()
-        bus.spin_until(lambda: publisher.external == 0, 'the external reader to leave')
+        bus.spin_until(lambda: publisher.publisher.get_subscription_count() == 0,
+                       'the external reader to leave')
         published = publisher.middleware_publications
         publish(100)
         assert publisher.middleware_publications == published  # it left: no more copies

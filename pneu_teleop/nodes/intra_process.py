@@ -8,9 +8,8 @@ above zero, that is while a subscriber outside the process (recorder, run observ
 ``ros2 topic echo``, a live view) is matched. A local subscription has no middleware reader
 of its own once the topic has a publisher in the process (else that reader would be matched
 and receive every sample a second time), so the matched count is the external one; it is
-followed through the publisher's matched events, so a subscriber that matches mid-run gets
-every sample from the publisher's view of its match on, and one that leaves stops the
-middleware copy. A subscription whose topic has no
+read at every publication, so a subscriber that matches mid-run gets every sample from the
+publisher's view of its match on, and one that leaves stops the middleware copy. A subscription whose topic has no
 publisher in the process keeps its middleware reader (a device, a replay in another
 process). Nothing crosses processes this way.
 
@@ -29,7 +28,6 @@ single-threaded executor (``events`` or ``single_threaded``).
 
 import collections
 
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
@@ -79,9 +77,10 @@ class LocalBus:
         """
         Create a node's publisher for in-process delivery.
 
-        Its matched-subscription count is followed through the publisher's matched events
-        (read once at creation), not asked at each publication: asking costs a call into
-        the middleware per message.
+        Its matched-subscription count is read at each publication (0.65 us): the matched
+        event would be cheaper, but it reaches the executor after the count itself changes,
+        and the plant starts on the count: under load a run observer missed the first ten
+        states that way.
 
         :param node: the rclpy node that owns it
         :param msg_type: the message type
@@ -91,10 +90,7 @@ class LocalBus:
         :returns: the :class:`LocalPublisher`
         """
         local = LocalPublisher(self, topic)
-        publisher = Node.create_publisher(
-            node, msg_type, topic, qos,
-            event_callbacks=PublisherEventCallbacks(matched=local.on_matched), **kwargs)
-        local.bind(publisher)
+        local.bind(Node.create_publisher(node, msg_type, topic, qos, **kwargs))
         self.publishers[topic].append(local)
         for subscription in self.subscriptions[topic]:
             subscription.drop_reader()  # served in-process from now on
@@ -178,25 +174,15 @@ class LocalPublisher:
         self.bus = bus
         self.topic = topic
         self.publisher = None
-        self.external = 0  # matched subscriptions: all outside the process
         self.middleware_publications = 0
 
     def bind(self, publisher):
         """
-        Take the rclpy publisher and its present matched count.
+        Take the rclpy publisher.
 
         :param publisher: the rclpy publisher
         """
         self.publisher = publisher
-        self.external = publisher.get_subscription_count()
-
-    def on_matched(self, info):
-        """
-        Follow the matched count as subscribers come and go (the matched event).
-
-        :param info: the ``rmw_matched_status_t``
-        """
-        self.external = info.current_count
 
     def publish(self, message):
         """
@@ -208,7 +194,7 @@ class LocalPublisher:
             data = message if isinstance(message, (bytes, bytearray, memoryview)) \
                 else serialize_message(message)
             self.bus.deliver(self.topic, bytes(data))
-        if self.external > 0:
+        if self.publisher.get_subscription_count() > 0:  # matched: all outside the process
             self.publisher.publish(message)
             self.middleware_publications += 1
 
