@@ -9,9 +9,9 @@ above zero, that is while a subscriber outside the process (recorder, run observ
 of its own once the topic has a publisher in the process (else that reader would be matched
 and receive every sample a second time), so the matched count is the external one; it is
 read at every publication, so a subscriber that matches mid-run gets every sample from the
-publisher's view of its match on, and one that leaves stops the middleware copy. A subscription whose topic has no
-publisher in the process keeps its middleware reader (a device, a replay in another
-process). Nothing crosses processes this way.
+publisher's view of its match on, and one that leaves stops the middleware copy. A
+subscription whose topic has no publisher in the process keeps its middleware reader (a
+device, a replay in another process). Nothing crosses processes this way.
 
 QoS semantics are kept: each local subscription queues at most its profile's depth and
 drops the oldest beyond it (KEEP_LAST: the newest sample in real time; the lockstep depth,
