@@ -391,10 +391,12 @@ def test_reflector_scales_limits_and_fades(context):
     try:
         sample = WrenchStamped()
         sample.wrench.force.x = 3.0
-        for _ in range(50):
+        for k in range(50):  # one per sample: a repeated stamp is not used again
+            set_stamp(sample.header, k * T_NS)
             node.on_input_bytes(serialize_message(sample))
         assert node.reflector.output == pytest.approx(1.0)  # 2 * 3 N, saturated at 1 N
         sample.wrench.force.x = math.nan
+        set_stamp(sample.header, 50 * T_NS)
         node.on_input_bytes(serialize_message(sample))
         assert node.counters['rejected_inputs'] == 1
         node.last_input_time -= 1.0  # stale

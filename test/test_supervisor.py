@@ -407,9 +407,10 @@ def test_new_limits_clip_the_safe_command_at_once():
 
 
 @pytest.mark.parametrize('x1, x2, gains', [
-    (1e308, 0.0, {}),  # the command overflows
+    # inputs within MAX_MAGNITUDE (1e6): the gains make the arithmetic overflow
+    (1e6, 0.0, {'c1': 1e303}),  # the command, about c1 c2 m x1, overflows
     # the estimate d_hat - c3 m x2 overflows, the command (about -(c1 + c2) m x2) does not
-    (0.0, 1e306, {'c1': 1.0, 'c2': 1.0, 'c3': 900.0, 'damping': 0.0}),
+    (0.0, 1e6, {'c1': 1.0, 'c2': 1.0, 'c3': 900.0, 'damping': 0.0, 'mass': 1e300}),
 ])
 def test_a_non_finite_computed_command_or_estimate_latches(x1, x2, gains):
     """Fault latch: a computed command or estimate that is not finite latches the fault."""
@@ -420,6 +421,21 @@ def test_a_non_finite_computed_command_or_estimate_latches(x1, x2, gains):
         (0, first.command, LATCHED), (T_NS, first.command, FAULT)]
     assert supervisor.last_valid_command == first.command  # not the bad one
     assert supervisor.counters['faults'] == 1
+
+
+@pytest.mark.parametrize('x1, x2', [(1e308, 0.0), (0.0, -1e7), (math.inf, 0.0)])
+def test_a_state_beyond_the_physical_magnitude_is_dropped_and_counted(x1, x2):
+    """Inputs: 1e308 is finite, and still no measurement (MAX_MAGNITUDE 1e6): never used."""
+    supervisor, _, [first] = running(mode='baseline')
+    d_hat = supervisor.controller.d_hat
+    assert supervisor.on_state(T_NS, x1, x2) == []
+    assert supervisor.counters['rejected_inputs'] == 1
+    assert supervisor.controller.d_hat == d_hat and supervisor.last_answer[0] == 0
+    bad = window()
+    bad[1][3] = 1e308
+    assert supervisor.on_window(T_NS, bad) == []
+    assert supervisor.counters['rejected_inputs'] == 2
+    assert supervisor.references.get(T_NS) is None
 
 
 def test_shutdown_commands_the_safe_pressure_at_the_last_stamp():

@@ -97,4 +97,4 @@ def test_window_layouts_are_derived_and_few_are_kept():
     assert wire.window_layout.cache_info().maxsize == 8
     too_long = WindowCodec(1, T_NS).decode(WindowCodec(wire.MAX_WINDOW_POINTS + 1, T_NS).encode(
         0, *[[0.0] * (wire.MAX_WINDOW_POINTS + 1)] * 3))
-    assert too_long is not None  # not a fast-path window, but rclpy reads it
+    assert too_long is None  # more points than any window has: not a window, on either path

@@ -1,5 +1,5 @@
 """
-Samples on the grid t_k = k T: indices of stamps and ticks, a buffer by stamp, finiteness.
+Samples on the grid t_k = k T: indices of stamps and ticks, a buffer by stamp, input checks.
 
 Pure Python, shared by the nodes and :mod:`pneu_teleop.core.supervisor`; stamps are integer
 nanoseconds.
@@ -7,7 +7,13 @@ nanoseconds.
 
 import bisect
 import math
-from typing import Any
+from typing import Any, Callable
+
+# no input of this graph is physical beyond this magnitude (SI: 1000 km, 1000 km/s, 1 MN,
+# 10 bar of 100 kPa... by six orders): 1e308 is finite, and still not a measurement
+MAX_MAGNITUDE = 1e6
+# how far a stamp may run ahead of the time that passed since the newest one (s)
+STAMP_SLACK_S = 1.0
 
 
 def finite(*values: float) -> bool:
@@ -18,6 +24,60 @@ def finite(*values: float) -> bool:
     :returns: True when all are finite
     """
     return all(map(math.isfinite, values))
+
+
+def physical(*values: float) -> bool:
+    """
+    Tell whether every value is finite and no larger in magnitude than ``MAX_MAGNITUDE``.
+
+    :param values: floats
+    :returns: True when all could be measurements or commands of this graph
+    """
+    return all(math.isfinite(v) and abs(v) <= MAX_MAGNITUDE for v in values)
+
+
+class StampGate:
+    """
+    Admit a real-time input only if its stamp moves forward, and no faster than time.
+
+    A stream of one publisher carries increasing stamps that advance as the clock does. A
+    stamp older than the newest admitted one (duplicated and out-of-order messages) is
+    refused (``strict``: an equal one too), and so is one further ahead of the newest than the
+    time elapsed since it was admitted, plus ``STAMP_SLACK_S`` (a stamp far in the future
+    would otherwise lock the stream out). A stall of the publisher leaves a gap in its stamps
+    that the clock covers; one far in the past is older than the newest.
+
+    :param clock: monotonic seconds
+    :param strict: refuse a stamp equal to the newest (else let it through: a re-sent
+        state is answered with the answer it had)
+    :param slack_s: the look-ahead allowed beyond the elapsed time (s)
+    """
+
+    def __init__(self, clock: Callable[[], float], strict: bool = True,
+                 slack_s: float = STAMP_SLACK_S):
+        self.clock = clock
+        self.strict = strict
+        self.slack_ns = round(slack_s * 1e9)
+        self.newest = None
+        self.admitted_at = None
+
+    def admit(self, stamp_ns: int) -> str:
+        """
+        Judge a stamp; remember it when admitted.
+
+        :param stamp_ns: the input's stamp (ns)
+        :returns: ``''`` when admitted, else the rule it breaks (``out_of_order`` or
+            ``ahead_of_time``)
+        """
+        now = self.clock()
+        if self.newest is not None:
+            if stamp_ns < self.newest or (self.strict and stamp_ns == self.newest):
+                return 'out_of_order'
+            elapsed_ns = round((now - self.admitted_at) * 1e9)
+            if stamp_ns - self.newest > elapsed_ns + self.slack_ns:
+                return 'ahead_of_time'
+        self.newest, self.admitted_at = stamp_ns, now
+        return ''
 
 
 def due_sample(elapsed_ns: int, period_ns: int) -> int:

@@ -17,7 +17,8 @@ as ``duplicate_states``). A command carries the state's stamp.
 
 Safety:
 
-- a non-finite state or window is dropped and counted (``rejected_inputs``), never used;
+- a non-finite state or window, or one with a value beyond ``MAX_MAGNITUDE`` (1e308 is
+  finite, and no measurement), is dropped and counted (``rejected_inputs``), never used;
 - until a state and a window have both arrived once, states are answered with the safe
   command (start-up, not a fault; ``waiting_for_reference``);
 - a state older than ``state_timeout`` or a window older than ``reference_timeout`` on the
@@ -41,7 +42,7 @@ from typing import Callable, NamedTuple, Sequence
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.core.node_configs import ControllerConfig, RunSettings
 from pneu_teleop.core.parameters import SAFE_MODES
-from pneu_teleop.core.sample_grid import finite, StampedBuffer
+from pneu_teleop.core.sample_grid import finite, physical, StampedBuffer
 
 WATCHDOG_PERIOD = 0.005  # s: the freshness check runs at 200 Hz
 # lockstep: windows kept while their states are awaited (interface.qos.LOCKSTEP's depth)
@@ -279,7 +280,7 @@ class Supervisor:
         return Command(stamp, self.safe_command(), self.controller.estimate, reason)
 
     def _take_state(self, out, stamp, x1, x2):
-        if not finite(x1, x2):
+        if not physical(x1, x2):
             self.counters['rejected_inputs'] += 1
             return
         self.last_state_time = self.clock()
@@ -313,7 +314,7 @@ class Supervisor:
                 self.references.discard_through(self.last_answer[0])
 
     def _store_window(self, out, stamp, window):
-        if not finite(*window[0], *window[1], *window[2]):
+        if not physical(*window[0], *window[1], *window[2]):
             self.counters['rejected_inputs'] += 1
             return
         self.last_reference_time = self.clock()

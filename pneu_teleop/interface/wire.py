@@ -165,12 +165,17 @@ class StateCodec(FixedCodec):
 
     @staticmethod
     def _from_message(message):
+        # every array as long as the names (effort may be empty), as sensor_msgs defines
+        joints = len(message.name) or len(message.position)
+        if not joints or len(message.position) != joints or \
+                len(message.velocity) != joints or len(message.effort) not in (0, joints):
+            return None
         try:
             index = list(message.name).index(JOINT) if message.name else 0
-            return (message.position[index], message.velocity[index],
-                    message.effort[index] if len(message.effort) > index else 0.0)
-        except (ValueError, IndexError):
+        except ValueError:
             return None
+        return (message.position[index], message.velocity[index],
+                message.effort[index] if message.effort else 0.0)
 
 
 class PressureCodec(FixedCodec):
@@ -332,15 +337,18 @@ def window_from_message(message: 'JointTrajectory') -> StampedWindow | None:
 
     :param message: the message
     :returns: (stamp ns, x1D, x2D, x3D) lists, or ``None`` when it is not a window of joint
-        ``insertion`` (no points, a point without a position, another joint); missing
+        ``insertion`` (no points or more than ``MAX_WINDOW_POINTS``, a point without exactly
+        one position, another joint); missing
         velocities and accelerations read as 0
     """
     names = list(message.joint_names)
-    if (names and names != [JOINT]) or not message.points:
+    if (names and names != [JOINT]) or not 0 < len(message.points) <= MAX_WINDOW_POINTS:
         return None
     x1, x2, x3 = [], [], []
     for point in message.points:
-        if len(point.positions) < 1:
+        # one joint: one position, and one or no velocity and acceleration
+        if len(point.positions) != 1 or len(point.velocities) > 1 or \
+                len(point.accelerations) > 1:
             return None
         x1.append(point.positions[0])
         x2.append(point.velocities[0] if len(point.velocities) else 0.0)

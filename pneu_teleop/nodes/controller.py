@@ -4,7 +4,8 @@ The ``controller`` node: the slave controller of DESIGN section 1 around the cor
 It computes when a state arrives (the lowest latency). What answers which state, the
 staleness rules, the fault latch, enable and the safe command are
 :class:`pneu_teleop.core.supervisor.Supervisor`'s (its docstring has the rules); this node
-decodes the raw inputs (a malformed one is dropped and counted as ``rejected_inputs``), hands
+decodes the raw inputs (a malformed one, or one whose stamp goes back or runs ahead of time,
+is dropped and counted as ``rejected_inputs``), hands
 them to it, publishes the commands it returns (each with its state's stamp), times the loop,
 logs a newly latched fault at ERROR and serves ``~/reset_fault`` (``std_srvs/Trigger``) and
 ``~/enable`` (``std_srvs/SetBool``). The safe command also goes out at 200 Hz while a fault is
@@ -50,6 +51,9 @@ class ControllerNode(TeleopNode):
         self.window_codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
         self.pressure_codec = PressureCodec()
         self.wrench_codec = WrenchCodec()
+        # real time: stamps move forward with time (a re-sent state gets its answer again)
+        self.state_gate = self.stamp_gate(strict=False)
+        self.window_gate = self.stamp_gate()
         writers = publish_qos(self.lockstep)
         self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], writers)
         self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], writers)
@@ -81,7 +85,7 @@ class ControllerNode(TeleopNode):
         :param data: CDR bytes of a ``sensor_msgs/JointState``
         """
         decoded = self.decode(self.state_codec, data)
-        if decoded is not None:
+        if decoded is not None and self.admit(self.state_gate, decoded[0], *decoded[1:3]):
             started = self.monotonic()
             self._send(self.supervisor.on_state(decoded[0], decoded[1], decoded[2]), started)
 
@@ -92,7 +96,8 @@ class ControllerNode(TeleopNode):
         :param data: CDR bytes of a ``trajectory_msgs/JointTrajectory``
         """
         decoded = self.decode(self.window_codec, data)
-        if decoded is not None:
+        if decoded is not None and self.admit(self.window_gate, decoded[0], *decoded[1],
+                                              *decoded[2], *decoded[3]):
             started = self.monotonic()
             self._send(self.supervisor.on_window(decoded[0], decoded[1:]), started)
 

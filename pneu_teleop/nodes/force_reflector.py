@@ -47,6 +47,7 @@ class ForceReflectorNode(TeleopNode):
         self.feedback_pub = self.create_publisher(WrenchStamped, TOPICS['feedback'],
                                                   publish_qos(self.run.lockstep))
         self.input = None
+        self.input_gate = None
         self._subscribe(self.config.source)
         self.create_timer(WATCHDOG_PERIOD, self.on_watchdog, clock=self.steady)
 
@@ -54,6 +55,7 @@ class ForceReflectorNode(TeleopNode):
         # only the selected source: deserialising both topics would double the cost
         if self.input is not None:
             self.destroy_subscription(self.input)
+        self.input_gate = self.stamp_gate()  # a new stream: its stamps start afresh
         topic = TOPICS['force'] if source == 'sensor' else TOPICS['estimate']
         self.input = self.create_subscription(WrenchStamped, topic, self.on_input_bytes,
                                               input_qos(self.run.lockstep), raw=True)
@@ -75,7 +77,7 @@ class ForceReflectorNode(TeleopNode):
         :param data: CDR bytes of a ``geometry_msgs/WrenchStamped``
         """
         decoded = self.decode(self.wrench_codec, data)
-        if decoded is not None:
+        if decoded is not None and self.admit(self.input_gate, decoded[0], *decoded[1:]):
             self.reflect(decoded[0], decoded[1])
 
     def reflect(self, stamp, force):

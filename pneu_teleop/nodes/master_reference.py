@@ -55,6 +55,7 @@ class MasterReferenceNode(TeleopNode):
         self.device = self.config.trajectory == 'device'
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.counters.update(feedback_messages=0)
+        self.feedback_gate = self.stamp_gate()
         self.feedback = 0.0
         self.published_up_to = -1
         self.started_ns = None
@@ -201,7 +202,8 @@ class MasterReferenceNode(TeleopNode):
         :param data: CDR bytes of a ``geometry_msgs/WrenchStamped``
         """
         decoded = self.decode(self.wrench_codec, data)
-        if decoded is None or not self._take_feedback(decoded[1]):
+        if decoded is None or not self.admit(self.feedback_gate, decoded[0], *decoded[1:]) \
+                or not self._take_feedback(decoded[1]):
             return
         if self.device:
             self.device_force_pub.publish(data)

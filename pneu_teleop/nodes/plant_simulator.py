@@ -24,7 +24,9 @@ its delay line.
 Sample 0 waits until the peers have been visible for 0.5 s: discovery shows an endpoint
 before the reliable data path to it is matched.
 
-Commands that are malformed or non-finite are dropped and counted; they never reach the
+Commands that are malformed, non-finite or beyond ``MAX_MAGNITUDE`` are dropped and counted
+(``rejected_inputs``); so is a second command for a sample that has one
+(``duplicate_commands``: a re-sent or forged duplicate never replaces it). None reaches the
 plant.
 
 The actuator protects itself (real time): with no fresh command for ``command_timeout``
@@ -42,7 +44,7 @@ from pneu_teleop.core.command_watchdog import CommandWatchdog
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import plant_config
 from pneu_teleop.core.plant import DelayLine, Plant
-from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
+from pneu_teleop.core.sample_grid import due_sample, physical, sample_index
 from pneu_teleop.interface.qos import MATCH_SETTLE_S
 from pneu_teleop.interface.stamps import NS_PER_S
 from pneu_teleop.interface.topics import TOPICS
@@ -80,7 +82,8 @@ class PlantSimulatorNode(TeleopNode):
         self.line = DelayLine(max(self.config.delay_steps, 1) + LINE_SLACK)
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0,
-                             watchdog_trips=0, vented_samples=0, overridden_commands=0)
+                             watchdog_trips=0, vented_samples=0, overridden_commands=0,
+                             duplicate_commands=0)
         # real time only: in lockstep the plant waits for every command by design
         self.watchdog = CommandWatchdog(self.config.command_timeout,
                                         self.config.safe_pressure, self.monotonic)
@@ -254,7 +257,7 @@ class PlantSimulatorNode(TeleopNode):
         :param stamp: the command's stamp (ns): the state it answers
         :param command: u_k (Pa)
         """
-        if not finite(command):
+        if not physical(command):
             self.counters['rejected_inputs'] += 1
             return
         offset = stamp - self.epoch_ns
@@ -262,6 +265,10 @@ class PlantSimulatorNode(TeleopNode):
         if not self.started or k < 0 or k > self.k or \
                 abs(offset - k * self.period_ns) > self.period_ns // 4:
             self.counters['unmatched_commands'] += 1
+            return
+        if k > self.vented_through and self.line.get(k) is not None:
+            # the first command of a sample stays; a duplicate proves nothing about the sender
+            self.counters['duplicate_commands'] += 1
             return
         if not self.lockstep:
             self.watchdog.command_arrived()

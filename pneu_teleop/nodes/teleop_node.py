@@ -15,6 +15,7 @@ from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.config import resolve_values
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.node_configs import run_settings
+from pneu_teleop.core.sample_grid import physical, StampGate
 from pneu_teleop.interface.stamps import to_ns
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
@@ -82,7 +83,8 @@ class TeleopNode(Node):
         self.period = self.run.sample_period
         self.period_ns = to_ns(self.period)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.counters = {'rejected_inputs': 0, 'stale_events': 0}
+        self.counters = {'rejected_inputs': 0, 'stale_events': 0, 'out_of_order_stamps': 0,
+                         'ahead_of_time_stamps': 0}
         self.stop_request = None  # a Future that ends the process's spin, set by run_nodes
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._accepted)
@@ -162,6 +164,38 @@ class TeleopNode(Node):
         if decoded is None:
             self.counters['rejected_inputs'] += 1
         return decoded
+
+    def stamp_gate(self, strict=True):
+        """
+        Return the stamp rule of one real-time input stream (``None`` in lockstep).
+
+        :param strict: refuse a stamp equal to the newest too
+        :returns: a :class:`~pneu_teleop.core.sample_grid.StampGate` on the steady clock
+        """
+        return None if self.run.lockstep else StampGate(self.monotonic, strict)
+
+    def admit(self, gate, stamp, *values):
+        """
+        Tell whether a decoded input may be used; one that may not is counted.
+
+        Its values must be physical (finite, within ``MAX_MAGNITUDE``), and then its stamp
+        must pass the stream's gate (judged only on inputs whose values are sound, so a
+        malformed message never moves the gate).
+
+        :param gate: the stream's :class:`StampGate`, or ``None`` (lockstep: no stamp rule)
+        :param stamp: the input's stamp (ns)
+        :param values: its values
+        :returns: True to use it
+        """
+        if not physical(*values):
+            self.counters['rejected_inputs'] += 1
+            return False
+        rule = gate.admit(stamp) if gate is not None else ''
+        if rule:
+            self.counters['rejected_inputs'] += 1
+            self.counters[f'{rule}_stamps'] += 1
+            return False
+        return True
 
     def build(self, values):
         """
