@@ -206,12 +206,20 @@ def test_one_stale_check_does_not_latch_two_in_a_row_do():
 def test_a_fresh_input_between_two_stale_checks_resets_the_rule():
     """Staleness: a check that finds the inputs fresh again starts the two-check rule anew."""
     supervisor, clock, _ = running(state_timeout=0.05)
-    clock.advance(0.06)
-    supervisor.on_watchdog()  # stale: noted
+    # checks no further apart than the state timeout (a longer gap is a stall of its own)
+    supervisor.on_watchdog()
+    clock.advance(0.045)
+    supervisor.on_watchdog()
+    clock.advance(0.015)
+    supervisor.on_watchdog()  # stale for 60 ms: noted
+    assert supervisor.stale_seen and not supervisor.fault
     supervisor.on_window(T_NS, window())
     supervisor.on_state(T_NS, 0.0, 0.0)  # the inputs that had queued up behind the check
+    clock.advance(0.005)
     assert supervisor.on_watchdog() == [] and not supervisor.stale_seen
-    clock.advance(0.06)
+    clock.advance(0.045)
+    supervisor.on_watchdog()
+    clock.advance(0.015)
     assert supervisor.on_watchdog() == [] and not supervisor.fault  # first stale check again
     assert supervisor.on_watchdog()[0].reason == LATCHED
 
@@ -436,6 +444,35 @@ def test_a_state_beyond_the_physical_magnitude_is_dropped_and_counted(x1, x2):
     assert supervisor.on_window(T_NS, bad) == []
     assert supervisor.counters['rejected_inputs'] == 2
     assert supervisor.references.get(T_NS) is None
+
+
+def test_a_stall_of_this_process_longer_than_the_state_timeout_latches():
+    """Stall: a gap between watchdog checks beyond state_timeout latches (no self-resume)."""
+    supervisor, clock, _ = running(state_timeout=0.05)
+    assert supervisor.on_watchdog() == []
+    clock.advance(0.04)  # shorter than the timeout: nothing
+    assert supervisor.on_watchdog() == [] and not supervisor.fault
+    clock.advance(0.2)   # SIGSTOP for 200 ms, inputs queued meanwhile
+    answers = supervisor.on_watchdog()
+    assert supervisor.fault == 'controller stalled for 0.200 s'
+    assert [(a.command, a.reason) for a in answers] == [(0.0, LATCHED)]
+    # the states queued during the stall are answered with the safe command
+    assert [(a.command, a.reason) for a in supervisor.on_state(T_NS, 0.0, 0.0)] == \
+        [(0.0, FAULT)]
+
+
+def test_a_stall_latches_only_in_real_time_and_once_inputs_have_started():
+    """Stall: lockstep (sim time may pause) and start-up never latch on a gap."""
+    lockstep, clock, _ = running(lockstep=True)
+    lockstep.on_watchdog()
+    clock.advance(0.5)
+    lockstep.on_watchdog()
+    assert not lockstep.fault
+    fresh, clock = make()
+    fresh.on_watchdog()
+    clock.advance(0.5)
+    fresh.on_watchdog()
+    assert not fresh.fault
 
 
 def test_shutdown_commands_the_safe_pressure_at_the_last_stamp():

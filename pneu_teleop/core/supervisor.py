@@ -29,6 +29,10 @@ Safety:
   stamps) is never used: the state waits for a fresher one (``stale_reference_waits``), so a
   stall of this process cannot answer queued states from a dead master's last window;
 - a computed command or estimate that is not finite latches a fault;
+- in real time, a gap between two watchdog checks longer than ``state_timeout`` (this
+  process was stalled: SIGSTOP, starvation) latches a fault (``controller stalled``): the
+  actuator's own watchdog has vented meanwhile, and answering the queued states would resume
+  motion without the operator;
 - in a fault every command is the safe command (``vent`` = 0 Pa, ``hold`` = the last valid
   command, both clipped to the limits), on each state and on each watchdog tick while no state
   arrives, until :meth:`Supervisor.reset` succeeds, which it does only with fresh inputs; it
@@ -163,6 +167,7 @@ class Supervisor:
         self.last_valid_command = 0.0
         self.fault = ''
         self.stale_seen = False  # the previous watchdog check found an input stale
+        self.last_check_time = None  # when the watchdog last ran (a stall shows as a gap)
         self.enabled = enabled
 
     def configure(self, config: ControllerConfig, settings: SupervisorSettings) -> None:
@@ -390,7 +395,25 @@ class Supervisor:
             return f'reference stale for {now - self.last_reference_time:.3f} s'
         return ''
 
+    def _stalled(self):
+        """Real time: how long this process went without a watchdog check, if too long."""
+        now = self.clock()
+        gap = 0.0 if self.last_check_time is None else now - self.last_check_time
+        self.last_check_time = now
+        started = self.last_state_time is not None and self.last_reference_time is not None
+        if self.settings.lockstep or not started or gap <= self.settings.state_timeout:
+            return ''
+        return f'controller stalled for {gap:.3f} s'
+
     def _check(self, out):
+        stalled = self._stalled()
+        if stalled and not self.fault:
+            # the actuator vented meanwhile (its command_timeout): going on would resume
+            # motion by itself, so the stall latches, whatever the queued inputs say
+            self._latch(out, stalled)
+            if self.pending_state is not None:
+                self._try_compute(out)
+            return
         reason = self._stale()
         if reason and not self.fault and not self.stale_seen:
             self.stale_seen = True

@@ -70,6 +70,10 @@ class FaultGraph:
         self.node = self.observer.node
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.levels = {}           # node -> the level of its newest /diagnostics status
+        self.diagnostics_seen = {}  # node -> when (monotonic) its newest status arrived
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_levels, 10)
         self.processes = {}
         self.deaths = {}
         self.killed = set()
@@ -86,6 +90,14 @@ class FaultGraph:
             command += ['-p', f'{key}:={value}']
         self.processes[name] = start_process(command, self.work / f'{name}{log_suffix}.log',
                                              self.env)
+
+    def _on_levels(self, message):
+        for status in message.status:
+            if status.name.startswith('pneu_teleop/'):
+                name = status.name.split('/', 1)[1]
+                level = status.level
+                self.levels[name] = level[0] if isinstance(level, bytes) else int(level)
+                self.diagnostics_seen[name] = time.monotonic()
 
     # waiting ----------------------------------------------------------------------------
     def wait(self, done, timeout, what):

@@ -1,0 +1,67 @@
+"""
+The fault campaign's short subset, over real DDS (``make reliability`` runs all of it).
+
+One kill (the controller: the actuator's own watchdog vents), one stall (the master for
+200 ms: the controller latches, does not resume after SIGCONT, and tracks again after
+``reset_fault``), 10 s of malformed input at 2 kHz, 60 s of soak. Each asserts its case's
+guarantees from the bag (:mod:`pneu_teleop.core.fault_checks`), never a rate; the reaction
+bounds are the timeouts plus a margin for this loaded machine, and the measured figures go
+to the README's table from ``make reliability``.
+"""
+
+import os
+
+from pneu_teleop.core.config import load_scenario
+from pneu_teleop.faults import cases
+from pneu_teleop.faults.campaign import SCENARIO
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+# a domain per case (a killed participant lingers in discovery), apart from test_graph's
+DOMAIN = int(os.environ['ROS_DOMAIN_ID']) + 40
+# the bounds hold on an idle machine; a loaded one delays delivery and ticks
+LOAD_MARGIN_S = 0.05
+
+
+def _case(tmp_path, offset):
+    return cases.Case(load_scenario(SCENARIO), tmp_path, DOMAIN + offset)
+
+
+def _by_check(verdicts):
+    return {v.check: v for v in verdicts}
+
+
+def _failed(verdicts, allowed=()):
+    return [v for v in verdicts if not v.passed and not v.check.startswith(allowed)]
+
+
+def test_killed_controller_the_actuator_vents_and_stays_vented(tmp_path):
+    verdicts = cases.kill(_case(tmp_path, 0), 'controller')
+    # the reaction bound is judged with the load margin; everything else exactly
+    assert not _failed(verdicts, allowed=('safe pressure at the cylinder',)), verdicts
+    vent = next(v for v in verdicts if v.check.startswith('safe pressure at the cylinder'))
+    delay_ms = float(vent.figure.split()[0])
+    bound_ms = (cases.ACTUATOR_BOUND_S + cases.LINE_DELAY_S + LOAD_MARGIN_S) * 1e3
+    assert delay_ms <= bound_ms and 'not safe' not in vent.figure, vent
+
+
+def test_stalled_master_latches_does_not_resume_and_resets_clean(tmp_path):
+    verdicts = cases.stall(_case(tmp_path, 1), 'master_reference', 0.2)
+    assert not _failed(verdicts, allowed=('safe command within',)), verdicts
+    checks = _by_check(verdicts)
+    assert checks['no self-resume'].passed
+    assert checks['tracking again after reset_fault + enable'].passed
+    reaction = next(v for v in verdicts if v.check.startswith('safe command within'))
+    assert float(reaction.figure.split()[0]) <= \
+        (cases.CONTROLLER_BOUND_S + LOAD_MARGIN_S) * 1e3, reaction
+
+
+def test_malformed_input_for_ten_seconds_is_counted_and_never_used(tmp_path):
+    verdicts = cases.fuzz(_case(tmp_path, 2), 10.0)
+    assert not _failed(verdicts), verdicts
+
+
+def test_sixty_seconds_of_soak_memory_files_and_no_gap(tmp_path):
+    verdicts = cases.soak(_case(tmp_path, 3), 60.0)
+    assert not _failed(verdicts), verdicts
+    assert sum(1 for v in verdicts if v.check.endswith('fds constant')) == 5
