@@ -12,7 +12,7 @@ DEMO_OUT ?= demo_results
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_PYTHON_CHECK_FIELDS ?= 1
 
-.PHONY: venv demo test lint bench bench-graph bench-record clean
+.PHONY: venv demo test lint bench bench-graph bench-record reliability clean
 
 venv: $(STAMP)
 
@@ -47,6 +47,13 @@ bench-graph: venv
 
 bench-record: venv
 	$(PY) benchmark/bench_record.py
+
+# The fault campaign (README, "Fault campaign"): every case on the real-time graph, then the
+# table. Needs root (the recorder's full and read-only disks are tmpfs mounts). A shorter run:
+# make reliability RELIABILITY_ARGS='--soak 60 --fuzz 10'
+RELIABILITY_ARGS ?=
+reliability: venv
+	$(PY) -m pneu_teleop.faults.campaign $(RELIABILITY_ARGS)
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build install log .pytest_cache

@@ -23,8 +23,13 @@ DOMAIN = int(os.environ['ROS_DOMAIN_ID']) + 40
 LOAD_MARGIN_S = 0.05
 
 
-def _case(tmp_path, offset):
-    return cases.Case(load_scenario(SCENARIO), tmp_path, DOMAIN + offset)
+@pytest.fixture
+def case(tmp_path, request):
+    """Yield a case in a domain of its own; stop every graph it started afterwards."""
+    offset = request.node.get_closest_marker('domain_offset').args[0]
+    made = cases.Case(load_scenario(SCENARIO), tmp_path, DOMAIN + offset)
+    yield made
+    made.close_all()
 
 
 def _by_check(verdicts):
@@ -35,8 +40,9 @@ def _failed(verdicts, allowed=()):
     return [v for v in verdicts if not v.passed and not v.check.startswith(allowed)]
 
 
-def test_killed_controller_the_actuator_vents_and_stays_vented(tmp_path):
-    verdicts = cases.kill(_case(tmp_path, 0), 'controller')
+@pytest.mark.domain_offset(0)
+def test_killed_controller_the_actuator_vents_and_stays_vented(case):
+    verdicts = cases.kill(case, 'controller')
     # the reaction bound is judged with the load margin; everything else exactly
     assert not _failed(verdicts, allowed=('safe pressure at the cylinder',)), verdicts
     vent = next(v for v in verdicts if v.check.startswith('safe pressure at the cylinder'))
@@ -45,8 +51,9 @@ def test_killed_controller_the_actuator_vents_and_stays_vented(tmp_path):
     assert delay_ms <= bound_ms and 'not safe' not in vent.figure, vent
 
 
-def test_stalled_master_latches_does_not_resume_and_resets_clean(tmp_path):
-    verdicts = cases.stall(_case(tmp_path, 1), 'master_reference', 0.2)
+@pytest.mark.domain_offset(1)
+def test_stalled_master_latches_does_not_resume_and_resets_clean(case):
+    verdicts = cases.stall(case, 'master_reference', 0.2)
     assert not _failed(verdicts, allowed=('safe command within',)), verdicts
     checks = _by_check(verdicts)
     assert checks['no self-resume'].passed
@@ -56,12 +63,14 @@ def test_stalled_master_latches_does_not_resume_and_resets_clean(tmp_path):
         (cases.CONTROLLER_BOUND_S + LOAD_MARGIN_S) * 1e3, reaction
 
 
-def test_malformed_input_for_ten_seconds_is_counted_and_never_used(tmp_path):
-    verdicts = cases.fuzz(_case(tmp_path, 2), 10.0)
+@pytest.mark.domain_offset(2)
+def test_malformed_input_for_ten_seconds_is_counted_and_never_used(case):
+    verdicts = cases.fuzz(case, 10.0)
     assert not _failed(verdicts), verdicts
 
 
-def test_sixty_seconds_of_soak_memory_files_and_no_gap(tmp_path):
-    verdicts = cases.soak(_case(tmp_path, 3), 60.0)
+@pytest.mark.domain_offset(3)
+def test_sixty_seconds_of_soak_memory_files_and_no_gap(case):
+    verdicts = cases.soak(case, 60.0)
     assert not _failed(verdicts), verdicts
     assert sum(1 for v in verdicts if v.check.endswith('fds constant')) == 5

@@ -7,9 +7,9 @@ that says why, on one that breaks it.
 
 import math
 
+from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.fault_record import read_fault_record, sha1
 from pneu_teleop.bag.writer import BagWriter
-from pneu_teleop.bag import format as bag_format
 from pneu_teleop.core import fault_checks as checks
 from pneu_teleop.core.fault_checks import Command, State
 from pneu_teleop.interface.topics import TOPIC_TYPES, TOPICS

@@ -55,7 +55,7 @@ def test_stamp_gate_refuses_going_back_and_running_ahead_of_time():
 
 @pytest.fixture(scope='module')
 def running_nodes():
-    """A controller, plant, reflector and master in one context, each past start-up."""
+    """Yield a controller, plant, reflector and master in one context, past start-up."""
     import rclpy
     from pneu_teleop.nodes.controller import ControllerNode
     from pneu_teleop.nodes.force_reflector import ForceReflectorNode
@@ -108,7 +108,7 @@ def _rejections(nodes, name):
 
 
 def _held(nodes):
-    """What the nodes hold: a fuzz message that was used would change one of these."""
+    """Return what the nodes hold: a fuzz message that was used would change it."""
     controller, plant = nodes['controller'], nodes['plant']
     supervisor = controller.supervisor
     return (supervisor.last_answer, supervisor.references.newest()[0],

@@ -94,6 +94,8 @@ def run_case(name, function, work, domain, scenario, priority=50):
     except Exception as error:  # noqa: B902 a failed case is a row of the table
         (work / 'error.txt').write_text(traceback.format_exc(), encoding='utf-8')
         verdicts = [Verdict('case ran', False, f'{type(error).__name__}: {error}'[:120])]
+    finally:
+        case.close_all()
     return verdicts, time.monotonic() - started
 
 
@@ -122,7 +124,7 @@ def main(argv=None):
     parser.add_argument('--only', default='', help='run the cases whose name matches')
     parser.add_argument('--soak', type=float, default=600.0, help='soak length (s)')
     parser.add_argument('--fuzz', type=float, default=30.0, help='malformed input (s)')
-    parser.add_argument('--out', default='', help='keep every case\'s logs and bag here')
+    parser.add_argument('--out', default='', help="keep every case's logs and bag here")
     parser.add_argument('--json', default='', help='write the rows as JSON here')
     parser.add_argument('--priority', type=int, default=50,
                         help="the nodes' SCHED_FIFO priority (realtime_priority)")

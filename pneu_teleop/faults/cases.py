@@ -49,16 +49,20 @@ class Case:
     def __init__(self, scenario, work, domain, priority=50):
         self.scenario, self.work, self.domain = scenario, pathlib.Path(work), domain
         self.extra = {'realtime_priority': priority}
+        self.graphs = []
 
-    def graph(self, **kwargs):
-        """Start the case's graph and wait for it to track."""
+    def graph(self, wait=True, **kwargs):
+        """Start a graph of this case; :meth:`close_all` stops it if the case fails."""
         graph = FaultGraph(self.scenario, self.work, self.domain, extra=self.extra, **kwargs)
-        try:
+        self.graphs.append(graph)
+        if wait:
             graph.wait_started()
-        except BaseException:
-            graph.close()
-            raise
         return graph
+
+    def close_all(self):
+        """Stop every graph of the case still running (a case that raised leaves one)."""
+        for graph in self.graphs:
+            graph.close()
 
     def finish(self, graph, victims=(), injected=frozenset(), recorder_died=False):
         """
@@ -120,6 +124,7 @@ def kill(case, victim):
     """SIGKILL one node mid-run and judge the reaction."""
     graph = case.graph()
     graph.settle(1.0)
+    graph.ensure_tracking()
     at = graph.kill(victim)
     if victim in ('master_reference', 'plant_simulator'):
         graph.wait(lambda: _fault(graph) not in (None, 'none'), 5.0, 'the fault latched')
@@ -164,6 +169,7 @@ def stall(case, victim, seconds):
     """SIGSTOP one node for ``seconds``, SIGCONT it, judge; reset after a long one."""
     graph = case.graph()
     graph.settle(1.0)
+    graph.ensure_tracking()
     before = {'faults': graph.diagnostic('controller', 'faults'),
               'trips': graph.diagnostic('plant_simulator', 'watchdog_trips')}
     stopped, resumed = graph.stall(victim, seconds)
@@ -201,7 +207,7 @@ def stall(case, victim, seconds):
 
 
 def _stamp_before(record, received_ns):
-    """The stamp of the last state received before a time (the end of a no-resume window)."""
+    """Return the stamp of the last state received before a time (a no-resume window ends)."""
     if received_ns is None:
         return None
     earlier = [s.stamp for s in record.states if s.received < received_ns]
@@ -219,6 +225,7 @@ def restart(case, victim):
     """Kill a node, start it again, bring the graph back with reset_fault and enable."""
     graph = case.graph()
     graph.settle(1.0)
+    graph.ensure_tracking()
     at = graph.kill(victim)
     graph.settle(1.0)
     parameters = {'start_enabled': 'false'} if victim == 'controller' else None
@@ -242,7 +249,7 @@ def restart(case, victim):
 
 
 def _fresh(graph, node, since):
-    """A /diagnostics report of ``node`` arrived after ``since`` (monotonic)."""
+    """Tell whether a /diagnostics report of ``node`` arrived after ``since`` (monotonic)."""
     return graph.diagnostics_seen.get(node, 0.0) > since + 1.0
 
 
@@ -250,6 +257,7 @@ def fuzz(case, seconds, rate=2000.0):
     """Publish hypothesis-drawn malformed messages at ``rate`` to every subscribed topic."""
     graph = case.graph()
     graph.settle(1.0)
+    graph.ensure_tracking()
     before = _rejection_counts(graph)
     fault_before = graph.diagnostic('controller', 'faults')
     out = case.work / 'fuzz.json'
@@ -359,7 +367,7 @@ def _command_rate(record, start_ns, end_ns):
 
 
 def recorder_disk(case, read_only):
-    """The recorder's directory is a full disk (1 MB tmpfs) or read-only."""
+    """Give the recorder a full disk (a 1 MB tmpfs) or a read-only directory."""
     mount = case.work / ('readonly' if read_only else 'full')
     mount.mkdir(parents=True, exist_ok=True)
     options = 'ro,size=1m' if read_only else 'size=1m'
@@ -369,24 +377,20 @@ def recorder_disk(case, read_only):
         return [Verdict('mount a tmpfs (needs root)', False, done.stderr.strip()[:60])]
     bag = mount / 'bag'
     try:
-        graph = FaultGraph(case.scenario, case.work, case.domain, bag=bag, extra=case.extra)
-        try:
-            graph.wait_started()
-            graph.wait(lambda: graph.diagnostic('recorder', 'fault') is not None, 60.0,
-                       'the recorder fault')
-            level = graph.levels.get('recorder')
-            fault_at = time.monotonic()
-            graph.settle(2.0)
-        except BaseException:
-            graph.close()
-            raise
+        graph = case.graph(bag=bag)
+        graph.wait(lambda: graph.diagnostic('recorder', 'fault') is not None, 60.0,
+                   'the recorder fault')
+        level = graph.levels.get('recorder')
+        fault_at = time.monotonic()
+        graph.settle(2.0)
         after = [v for arrived, v, _ in graph.observer.command_log if arrived > fault_at]
         codes = graph.close()
         verdicts = [Verdict('ERROR on /diagnostics', level == 2,
                             f"level {level}: {graph.diagnostic('recorder', 'fault')}"),
                     Verdict('the graph keeps running', len(after) > 1000 and
                             all(code == 0 for code in codes.values()),
-                            f'{len(after)} commands in 2 s after; exit codes {set(codes.values())}')]
+                            f'{len(after)} commands in 2 s after; '
+                            f'exit codes {set(codes.values())}')]
         verdicts.append(checks.commands_finite(_observed(graph)))
         if not read_only:
             copy = case.work / 'bag_copy'

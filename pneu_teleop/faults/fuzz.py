@@ -137,7 +137,7 @@ def _values(topic, large):
 
 
 def _used_values(topic, values):
-    """The values a node reads (a poison elsewhere would not be a test of it)."""
+    """Return the values a node reads (a poison elsewhere would test nothing)."""
     if topic == 'reference':
         return list(values[0]) + list(values[1]) + list(values[2])
     if topic == 'state':
@@ -159,16 +159,16 @@ def _encode(topic, stamp, values):
 
 
 def _odd_message(topic, category, stamp, large):
-    """A well-formed message of the wrong shape (rclpy serialises it: the slow path)."""
+    """Serialise a well-formed message of the wrong shape (rclpy: the slow path)."""
     from pneu_teleop.interface.stamps import set_stamp
     from rclpy.serialization import serialize_message
     if topic == 'state':
         from sensor_msgs.msg import JointState
-        shapes = {'empty_arrays': dict(name=['insertion']),
-                  'mismatched_arrays': dict(name=['insertion'], position=[large, large],
-                                            velocity=[0.0]),
-                  'wrong_joint': dict(name=['elbow'], position=[large], velocity=[0.0],
-                                      effort=[0.0])}
+        shapes = {'empty_arrays': {'name': ['insertion']},
+                  'mismatched_arrays': {'name': ['insertion'], 'position': [large, large],
+                                        'velocity': [0.0]},
+                  'wrong_joint': {'name': ['elbow'], 'position': [large], 'velocity': [0.0],
+                                  'effort': [0.0]}}
         message = JointState(**shapes[category])
     else:
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint

@@ -59,8 +59,10 @@ class FaultGraph:
             node_parameters.setdefault('recorder', {}).update(
                 output=str(pathlib.Path(self.bag).absolute()), scenario_file=str(self.params))
         extra = {'realtime_priority': 50} if extra is None else dict(extra)
+        # the plant starts once the controller, the master (for its first state), this
+        # operator and the recorder subscribe to its state: the bag holds sample 0 on
         extra.update(lockstep=False, use_sim_time=False,
-                     wait_for_subscribers=2 + (self.bag is not None))
+                     wait_for_subscribers=3 + (self.bag is not None))
         write_parameter_file(self.scenario, self.params, extra, node_parameters)
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                         ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -75,6 +77,7 @@ class FaultGraph:
         from diagnostic_msgs.msg import DiagnosticArray
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_levels, 10)
         self.processes = {}
+        self.closed = None  # the exit codes, once closed
         self.deaths = {}
         self.killed = set()
         self.modules = dict(MODULES)
@@ -115,6 +118,15 @@ class FaultGraph:
         self.wait(lambda: self.observer.poll_ready() and self.observer.commands, timeout,
                   'the first command')
         self.wait(lambda: self.tracking(), 20.0, 'the loop tracking')
+
+    def ensure_tracking(self):
+        """Right before an injection: reset a fault a stall of the machine latched; track."""
+        if self.diagnostic('controller', 'fault') not in (None, 'none'):
+            self.reset_fault()
+        since = time.monotonic()
+        self.wait(lambda: self.tracking(since) and
+                  self.diagnostic('controller', 'fault') in (None, 'none'), 20.0,
+                  'tracking before the injection')
 
     def tracking(self, since=None):
         """
@@ -227,9 +239,11 @@ class FaultGraph:
 
         :returns: {node: exit code} of the processes that were alive
         """
+        if self.closed is not None:
+            return self.closed
         alive = {n: p for n, p in self.processes.items() if n not in self.killed}
         try:
-            codes = stop_processes(alive)
+            self.closed = codes = stop_processes(alive)
         finally:
             if self.killed:
                 clean_shared_memory()  # the killed nodes' Fast DDS segments
