@@ -121,12 +121,16 @@ class FaultGraph:
 
     def ensure_tracking(self):
         """Right before an injection: reset a fault a stall of the machine latched; track."""
-        if self.diagnostic('controller', 'fault') not in (None, 'none'):
-            self.reset_fault()
-        since = time.monotonic()
-        self.wait(lambda: self.tracking(since) and
-                  self.diagnostic('controller', 'fault') in (None, 'none'), 20.0,
-                  'tracking before the injection')
+        since = [time.monotonic()]
+
+        def ready():
+            if self.diagnostic('controller', 'fault') not in (None, 'none') and \
+                    time.monotonic() - since[0] > 1.2:  # past one /diagnostics period
+                self.reset_fault()
+                since[0] = time.monotonic()
+            return self.tracking(since[0]) and \
+                self.diagnostic('controller', 'fault') in (None, 'none')
+        self.wait(ready, 30.0, 'tracking before the injection')
 
     def tracking(self, since=None):
         """
