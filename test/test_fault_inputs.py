@@ -71,6 +71,11 @@ def running_nodes():
              'master': MasterReferenceNode(context=context)}
     newest = BASE_NS + 100 * T_NS
     controller = nodes['controller']
+    # the stamp gates on a frozen clock: "ahead of time" must not depend on how long a
+    # loaded machine takes to run these tests
+    for gate in (controller.state_gate, controller.window_gate, nodes['reflector'].input_gate,
+                 nodes['master'].feedback_gate):
+        gate.clock = FakeClock()
     windows, states = WindowCodec(21, T_NS), StateCodec()
     for k in range(101):
         stamp = BASE_NS + k * T_NS
