@@ -17,7 +17,8 @@ as ``duplicate_states``). A command carries the state's stamp.
 
 Safety:
 
-- a non-finite state or window is dropped and counted (``rejected_inputs``), never used;
+- a non-finite state or window, or one with a value beyond ``MAX_MAGNITUDE`` (1e308 is
+  finite, and no measurement), is dropped and counted (``rejected_inputs``), never used;
 - until a state and a window have both arrived once, states are answered with the safe
   command (start-up, not a fault; ``waiting_for_reference``);
 - a state older than ``state_timeout`` or a window older than ``reference_timeout`` on the
@@ -28,6 +29,10 @@ Safety:
   stamps) is never used: the state waits for a fresher one (``stale_reference_waits``), so a
   stall of this process cannot answer queued states from a dead master's last window;
 - a computed command or estimate that is not finite latches a fault;
+- in real time, a gap between two watchdog checks longer than ``state_timeout`` (this
+  process was stalled: SIGSTOP, starvation) latches a fault (``controller stalled``): the
+  actuator's own watchdog has vented meanwhile, and answering the queued states would resume
+  motion without the operator;
 - in a fault every command is the safe command (``vent`` = 0 Pa, ``hold`` = the last valid
   command, both clipped to the limits), on each state and on each watchdog tick while no state
   arrives, until :meth:`Supervisor.reset` succeeds, which it does only with fresh inputs; it
@@ -41,7 +46,7 @@ from typing import Callable, NamedTuple, Sequence
 from pneu_teleop.core.controllers import Controller
 from pneu_teleop.core.node_configs import ControllerConfig, RunSettings
 from pneu_teleop.core.parameters import SAFE_MODES
-from pneu_teleop.core.sample_grid import finite, StampedBuffer
+from pneu_teleop.core.sample_grid import finite, physical, StampedBuffer
 
 WATCHDOG_PERIOD = 0.005  # s: the freshness check runs at 200 Hz
 # lockstep: windows kept while their states are awaited (interface.qos.LOCKSTEP's depth)
@@ -162,6 +167,7 @@ class Supervisor:
         self.last_valid_command = 0.0
         self.fault = ''
         self.stale_seen = False  # the previous watchdog check found an input stale
+        self.last_check_time = None  # when the watchdog last ran (a stall shows as a gap)
         self.enabled = enabled
 
     def configure(self, config: ControllerConfig, settings: SupervisorSettings) -> None:
@@ -279,7 +285,7 @@ class Supervisor:
         return Command(stamp, self.safe_command(), self.controller.estimate, reason)
 
     def _take_state(self, out, stamp, x1, x2):
-        if not finite(x1, x2):
+        if not physical(x1, x2):
             self.counters['rejected_inputs'] += 1
             return
         self.last_state_time = self.clock()
@@ -313,7 +319,7 @@ class Supervisor:
                 self.references.discard_through(self.last_answer[0])
 
     def _store_window(self, out, stamp, window):
-        if not finite(*window[0], *window[1], *window[2]):
+        if not physical(*window[0], *window[1], *window[2]):
             self.counters['rejected_inputs'] += 1
             return
         self.last_reference_time = self.clock()
@@ -389,7 +395,25 @@ class Supervisor:
             return f'reference stale for {now - self.last_reference_time:.3f} s'
         return ''
 
+    def _stalled(self):
+        """Real time: how long this process went without a watchdog check, if too long."""
+        now = self.clock()
+        gap = 0.0 if self.last_check_time is None else now - self.last_check_time
+        self.last_check_time = now
+        started = self.last_state_time is not None and self.last_reference_time is not None
+        if self.settings.lockstep or not started or gap <= self.settings.state_timeout:
+            return ''
+        return f'controller stalled for {gap:.3f} s'
+
     def _check(self, out):
+        stalled = self._stalled()
+        if stalled and not self.fault:
+            # the actuator vented meanwhile (its command_timeout): going on would resume
+            # motion by itself, so the stall latches, whatever the queued inputs say
+            self._latch(out, stalled)
+            if self.pending_state is not None:
+                self._try_compute(out)
+            return
         reason = self._stale()
         if reason and not self.fault and not self.stale_seen:
             self.stale_seen = True
