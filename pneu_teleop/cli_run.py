@@ -8,7 +8,8 @@ end of the run, and the run then fails (exit 1) naming the dead nodes.
 import json
 import sys
 
-from pneu_teleop.cli import CommandError, metrics_json, print_metrics, refuse_existing
+from pneu_teleop.cli import (
+    CommandError, EXIT_USAGE, metrics_json, print_metrics, refuse_existing)
 from pneu_teleop.core.config import load_scenario
 from pneu_teleop.core.metrics import format_metric
 
@@ -37,6 +38,13 @@ def add_parser(verbs):
     run_parser.add_argument('--json', action='store_true', help='print JSON')
     run_parser.add_argument('--record', metavar='DIR',
                             help='record the run to this bag; the metrics come from it')
+    run_parser.add_argument('--hosts', metavar='master,slave',
+                            help='run on two network hosts of this machine (needs root)')
+    run_parser.add_argument('--link', metavar='SPEC', default='',
+                            help='the link between the hosts: delay=10ms,jitter=2ms,loss=1%%,'
+                            '... (README, "Two hosts and a link")')
+    run_parser.add_argument('--controller-on', choices=('slave', 'master'), default='slave',
+                            help='the host the controller runs on (default: slave)')
     run_parser.set_defaults(handler=cmd_run)
 
 
@@ -49,8 +57,12 @@ def cmd_run(args, out):
     :returns: the exit code
     """
     from pneu_teleop.graph_run import GraphError, run_graph
+    from pneu_teleop.hosts import HostsError
     scenario = load_scenario(args.file, args.set)
     refuse_existing(args.record)
+    hosts = _hosts_layout(args)
+    if hosts is EXIT_USAGE:
+        return EXIT_USAGE
     layout = 'composed' if args.composed else 'process per node'
     time_base = 'lockstep' if args.lockstep else 'real time'
     if not args.json:
@@ -60,8 +72,8 @@ def cmd_run(args, out):
     try:
         run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
                         duration=args.duration, log_dir=args.logs, record=args.record,
-                        observe_forces=bool(args.plot), started=_say_running)
-    except GraphError as error:
+                        observe_forces=bool(args.plot), started=_say_running, hosts=hosts)
+    except (GraphError, HostsError) as error:
         raise CommandError(str(error)) from None
     timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
               for node, figures in sorted(run.timing.items())}
@@ -79,11 +91,43 @@ def cmd_run(args, out):
                    'samples': int(run.x1.size), 'missing_samples': run.missing,
                    'lockstep_speed': run.speed, 'cpu_percent': run.cpu_percent,
                    'exit_codes': run.exit_codes, 'deaths': run.deaths, 'bag': args.record,
-                   'metrics_source': run.metrics_source}, out, indent=2)
+                   'metrics_source': run.metrics_source, 'link': run.link}, out, indent=2)
         out.write('\n')
         return _deaths_code(run)
     _print_run(run, timing, args, out)
     return _deaths_code(run)
+
+
+def _hosts_layout(args):
+    """
+    Return the two-host layout the arguments ask for (None: one host).
+
+    :returns: a :class:`~pneu_teleop.graph_hosts.HostsLayout`, None, or ``EXIT_USAGE``
+        after saying in one line why the arguments are refused
+    :raises LinkSpecError: a bad ``--link`` (a ConfigError: exit 2)
+    """
+    from pneu_teleop.core.link import parse_link
+    if args.hosts is None:
+        if args.link or args.controller_on != 'slave':
+            return _refuse('--link and --controller-on need --hosts master,slave')
+        return None
+    if args.hosts != 'master,slave':
+        return _refuse(f'--hosts {args.hosts}: the hosts are master,slave')
+    if args.composed:
+        return _refuse('--composed puts every node in one process: not with --hosts')
+    link = parse_link(args.link)
+    from pneu_teleop.graph_hosts import HostsLayout
+    from pneu_teleop.hosts import NetAdminRequired, require_net_admin
+    try:
+        require_net_admin()
+    except NetAdminRequired as error:
+        return _refuse(str(error))
+    return HostsLayout(link=link, controller_on=args.controller_on)
+
+
+def _refuse(reason):
+    sys.stderr.write(f'pneu-teleop: error: {reason}\n')
+    return EXIT_USAGE
 
 
 def _say_running():
@@ -121,6 +165,26 @@ def _print_run(run, timing, args, out):
                   f'"pneu-teleop analyze {args.record}" for more)\n')
     if args.plot:
         out.write(f'plot: {args.plot}\n')
+    if run.link:
+        _print_link(run.link, out)
+
+
+def _print_link(link, out):
+    """Print the link's specification and what its relay did."""
+    out.write(f'link: {link["spec"]} (controller on the {link["controller_on"]}; '
+              f'namespaces {", ".join(link["namespaces"].values())}, removed)\n')
+    relay = link['relay']
+    if relay is None:
+        out.write('  the relay gave no figures (it died)\n')
+        return
+    for way in ('master_to_slave', 'slave_to_master'):
+        figures = relay[way]
+        out.write(f'  {way.replace("_", " "):16s} passed {figures["passed"]}, dropped '
+                  f'{figures["dropped"]} {figures["dropped_by"] or ""}, duplicated '
+                  f'{figures["duplicated"]}, delayed {figures["delayed"]}, delay p50 '
+                  f'{format_metric(figures["delay_p50_ms"], 3)} ms, p99 '
+                  f'{format_metric(figures["delay_p99_ms"], 3)} ms\n')
+    out.write(f'  relay CPU (of one core) {format_metric(relay["relay_cpu_percent"], 1)} %\n')
 
 
 TIMING_KEYS = ('rate_hz', 'period_error_p99_ms', 'overruns', 'ticks_skipped',

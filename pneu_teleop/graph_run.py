@@ -29,7 +29,7 @@ from pneu_teleop.interface.stamps import to_ns
 from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.nodes.qos import record_qos
-from pneu_teleop.processes import cpu_seconds, start_process, stop_processes
+from pneu_teleop.processes import cpu_seconds, stop_processes
 from pneu_teleop.runs import (  # noqa: F401 GraphRun re-exported
     assemble, GraphRun, RunSamples, take_diagnostics)
 import rclpy
@@ -169,7 +169,7 @@ class Observer:
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
-              progress=None, record=None, observe_forces=False, started=None):
+              progress=None, record=None, observe_forces=False, started=None, hosts=None):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -187,9 +187,26 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :param observe_forces: without ``record``, also observe the measured and reflected
         forces (``GraphRun.force``, ``feedback``; NaN otherwise), as plots need
     :param started: ``None`` or a function called once the first state has arrived
+    :param hosts: ``None`` (one host) or a :class:`~pneu_teleop.graph_hosts.HostsLayout`:
+        the nodes on two hosts joined by an emulated link (``GraphRun.link``: its figures)
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
+    from pneu_teleop.graph_hosts import open_layout
+    # the observer (this thread, and the DDS threads its participant starts) is on the
+    # slave's host for the whole run: it takes the state and the command where the plant is
+    with open_layout(hosts) as layout, layout.observer_host():
+        run = _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
+                         extra_parameters, node_parameters, progress, record, observe_forces,
+                         started, layout)
+    run.link = layout.report()
+    return run
+
+
+def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
+               extra_parameters, node_parameters, progress, record, observe_forces, started,
+               layout):
+    """Run the graph on the layout's hosts (see :func:`run_graph`)."""
     duration = scenario.reference.duration if duration is None else duration
     work = pathlib.Path(log_dir or tempfile.mkdtemp(prefix='pneu_teleop_run_'))
     work.mkdir(parents=True, exist_ok=True)
@@ -211,14 +228,16 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     INTERRUPT.install()
     try:
         for name, module in groups.items():
-            processes[name] = start_process([sys.executable, '-m', module] + ros_args,
-                                            work / f'{name}.log', env)
-        wait_for(executor, processes, work, lambda: observer.poll_ready() and observer.states,
+            processes[name] = layout.start(name, [sys.executable, '-m', module] + ros_args,
+                                           work / f'{name}.log', env)
+        wait_for(executor, processes, work,
+                 lambda: layout.check() or observer.poll_ready() and observer.states,
                  startup_timeout, 'the first state')
+        layout.started()
         if started is not None:
             started()
         speed, cpu = _observe(executor, processes, work, observer, scenario, lockstep, duration,
-                              startup_timeout, progress, deaths)
+                              startup_timeout, progress, deaths, layout)
     finally:
         codes = stop_processes(processes)
         executor.shutdown()
@@ -254,7 +273,7 @@ def _write_parameters(scenario, work, lockstep, record, extra_parameters, node_p
 
 
 def _observe(executor, processes, work, observer, scenario, lockstep, duration,
-             startup_timeout, progress, deaths):
+             startup_timeout, progress, deaths, layout):
     """Observe the running graph to its end; return (lockstep speed or None, CPU %)."""
     samples = round(duration / scenario.sample_period)
     cpu_start = {name: cpu_seconds(p.pid) for name, p in processes.items()}
@@ -272,7 +291,7 @@ def _observe(executor, processes, work, observer, scenario, lockstep, duration,
                  startup_timeout + LOCKSTEP_SLOWDOWN * duration, f'{samples} lockstep samples')
     else:
         end = time.monotonic() + duration
-        wait_for(executor, processes, work, lambda: time.monotonic() >= end,
+        wait_for(executor, processes, work, lambda: layout.check() or time.monotonic() >= end,
                  duration + 10.0, 'the end of the run', deaths=deaths)
     elapsed = time.monotonic() - wall_start
     speed = samples * scenario.sample_period / elapsed if lockstep else None

@@ -57,6 +57,7 @@ class GraphRun:
     metrics_source: str = ''
     recorded_messages: int = 0
     bag_report: dict = None
+    link: dict = None  # two hosts: the link's specification, placement and relay figures
 
     def trajectories(self):
         """
