@@ -219,9 +219,13 @@ class TwoHosts:
 
     def create(self, priority=RELAY_PRIORITY):
         """Create the namespaces, start the relay, address the devices."""
-        from pyroute2 import netns, NetNS
+        from pyroute2 import NetNS
         for name in self.namespaces.values():
-            netns.create(name)
+            # `ip netns add`, not pyroute2's create: that waits for a forked child with a
+            # timeout, which a loaded machine has overrun
+            done = subprocess.run(['ip', 'netns', 'add', name], capture_output=True, text=True)
+            if done.returncode:
+                raise HostsError(f'ip netns add {name}: {done.stderr.strip()}')
         self.relay = subprocess.Popen(
             [sys.executable, '-m', 'pneu_teleop.link_relay', self.namespaces['master'],
              self.namespaces['slave'], DEVICE, self.spec.describe() + f',seed={self.spec.seed}',

@@ -145,9 +145,32 @@ class Relay:
 
 
 def say(message):
-    """Write one JSON line on stdout."""
-    sys.stdout.write(json.dumps(message) + '\n')
-    sys.stdout.flush()
+    """Write one JSON line on stdout (nowhere, once the parent is gone)."""
+    try:
+        sys.stdout.write(json.dumps(message) + '\n')
+        sys.stdout.flush()
+    except BrokenPipeError:
+        pass  # nobody reads: the parent died, and the clean-up below is all that is left
+
+
+def remove_hosts(namespaces):
+    """
+    Kill every process left in the namespaces and remove them.
+
+    The parent does this on its way out; the relay does it again when it ends, so a parent
+    killed by SIGKILL (no way out) still leaves nothing: its end of stdin closes, the relay
+    ends, and with it the hosts.
+    """
+    from pyroute2 import netns
+    mine = set(namespaces)
+    for name, pids in netns.ns_pids().items():
+        for pid in pids if name in mine else ():
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass  # gone meanwhile
+    for name in mine & set(netns.listnetns()):
+        netns.remove(name)
 
 
 def main(argv=None):
@@ -171,8 +194,11 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     say({'ready': True, 'spec': spec.describe()})
-    relay.serve(sys.stdin.fileno())
-    say({'final': relay.report()})
+    try:
+        relay.serve(sys.stdin.fileno())
+        say({'final': relay.report()})
+    finally:
+        remove_hosts((args.master, args.slave))
     return 0
 
 

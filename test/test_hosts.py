@@ -21,7 +21,7 @@ from pneu_teleop.core.config import load_scenario
 from pneu_teleop.core.link import parse_link
 from pneu_teleop.graph_hosts import HostsLayout
 from pneu_teleop.graph_run import run_graph
-from pneu_teleop.hosts import NetAdminRequired, require_net_admin
+from pneu_teleop.hosts import leftovers, NetAdminRequired, require_net_admin, two_hosts
 from pneu_teleop.interface.topics import TOPICS
 import pytest
 
@@ -116,6 +116,63 @@ def test_two_host_run_records_every_topic_and_leaves_nothing(tmp_path):
     assert left_behind(os.getpid()) == []
 
 
+@ROOT_ONLY
+def test_an_exception_inside_two_hosts_leaves_nothing():
+    tag = f'{os.getpid()}x'
+    with pytest.raises(ZeroDivisionError):
+        with two_hosts('delay=1ms', tag=tag) as hosts:
+            sleeper = hosts.run_in('slave', ['sleep', '30'])
+            assert leftovers(tag)  # the namespaces, and the sleeper in one
+            1 / 0
+    assert sleeper.returncode == -signal.SIGKILL
+    assert leftovers(tag) == [] and left_behind(tag) == []
+
+
+ECHO = """
+import socket, sys
+server = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+server.bind(('192.0.2.2', 9999))
+while True:
+    data, peer = server.recvfrom(100)
+    server.sendto(data, peer)
+"""
+PING = """
+import socket, sys
+client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+client.settimeout(float(sys.argv[1]))
+answered = 0
+for _ in range(int(sys.argv[2])):
+    client.sendto(b'ping', ('192.0.2.2', 9999))
+    try:
+        answered += client.recv(100) == b'ping'
+    except TimeoutError:
+        pass
+print(answered)
+"""
+
+
+@ROOT_ONLY
+def test_a_requested_partition_drops_everything_then_heals():
+    with two_hosts('delay=2ms', tag=f'{os.getpid()}p') as hosts:
+        hosts.start()
+        hosts.run_in('slave', [sys.executable, '-c', ECHO])
+
+        def pings(count, timeout=0.2):
+            done = subprocess.run(hosts.command_in('master', [
+                sys.executable, '-c', PING, str(timeout), str(count)]), capture_output=True,
+                text=True, check=True, timeout=30)
+            return int(done.stdout)
+        wait_until(lambda: pings(1) == 1, 10.0, 'the echo server')
+        hosts.partition(1.5)
+        assert pings(3) == 0   # 3 x 0.2 s, within the partition
+        wait_until(lambda: pings(1) == 1, 5.0, 'the link healed')
+        stats = hosts.stats()
+    assert stats['master_to_slave']['dropped_by']['partition'] >= 3
+    assert hosts.final['master_to_slave']['passed'] >= 2
+    # one way: at least the configured 2 ms
+    assert hosts.final['master_to_slave']['delay_p50_ms'] >= 2.0
+
+
 def _start_cli(tmp_path, domain):
     command = [sys.executable, '-m', 'pneu_teleop', 'run', str(TELEOP), '--duration', '30',
                '--hosts', 'master,slave', '--link', 'delay=2ms', '--logs', str(tmp_path),
@@ -137,16 +194,20 @@ def _relay_of(pids):
 @pytest.mark.graph
 @pytest.mark.slow
 @ROOT_ONLY
-@pytest.mark.parametrize('how', ['relay killed', 'ctrl-c'])
-def test_a_killed_relay_or_ctrl_c_ends_the_run_and_leaves_nothing(tmp_path, how):
-    run = _start_cli(tmp_path, int(os.environ['ROS_DOMAIN_ID']) + (40 if how == 'ctrl-c' else 41))
+@pytest.mark.parametrize('how', ['relay killed', 'ctrl-c', 'run killed'])
+def test_a_killed_relay_ctrl_c_or_a_killed_run_leaves_nothing(tmp_path, how):
+    domain = int(os.environ['ROS_DOMAIN_ID']) + 40 + ['relay killed', 'ctrl-c'].index(how) \
+        if how != 'run killed' else int(os.environ['ROS_DOMAIN_ID']) + 42
+    run = _start_cli(tmp_path, domain)
     pids = children(run.pid)
     try:
         assert len(pids) == 5  # the relay and four nodes
         if how == 'ctrl-c':
             run.send_signal(signal.SIGINT)
-        else:
+        elif how == 'relay killed':
             os.kill(_relay_of(pids), signal.SIGKILL)
+        else:
+            run.kill()  # no way out for the run: the relay, whose stdin closes, cleans up
         output, _ = run.communicate(timeout=60)
     finally:
         if run.poll() is None:
@@ -155,8 +216,8 @@ def test_a_killed_relay_or_ctrl_c_ends_the_run_and_leaves_nothing(tmp_path, how)
     errors = (tmp_path / 'run.stderr').read_text()
     if how == 'ctrl-c':
         assert run.returncode == 130 and 'interrupted' in errors
-    else:
+    elif how == 'relay killed':
         assert run.returncode == 1, errors
         assert 'the link relay exited with code -9: the link is gone' in errors
         assert output == ''
-    assert left_behind(run.pid, pids) == []
+    wait_until(lambda: left_behind(run.pid, pids) == [], 10.0, 'nothing left')
