@@ -4,8 +4,9 @@ Benchmark the two-host layout: the relay itself, and tracking against link delay
 1. The relay: a sender on the master's host sends 6 UDP datagrams every millisecond (1 kHz x
    6 topics, 200 to 1400 bytes, as the graph's topics) to a receiver on the slave's host,
    for ``--relay-seconds``, both at normal priority; they stamp with CLOCK_MONOTONIC (one
-   clock: the hosts are namespaces of one machine). Reported: the configured delay, the one-way delay measured
-   end to end (p50 / p99), the delay the relay says it imposed, and the relay's CPU.
+   clock: the hosts are namespaces of one machine). Reported: the configured delay, the
+   one-way delay measured end to end (p50 / p99), the delay the relay says it imposed, and
+   the relay's CPU.
 2. The graph: ``config/teleop.yaml`` (real time, SCHED_FIFO 50) on one host, and on two hosts
    with the controller on the slave and on the master, for one-way delays 0 / 5 / 10 / 20 ms
    without loss, and losses 1 / 5 % at 10 ms: RMSE, steady-state error, and the safety events (the
