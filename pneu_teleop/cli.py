@@ -2,7 +2,7 @@
 The ``pneu-teleop`` command: everything that is not a single node (DESIGN section 6).
 
 Verbs: ``simulate``, ``sweep``, ``paper``, ``run``, ``analyze``, ``compare``, ``recover``,
-``replay``, ``params``. Errors print one line on stderr and exit non-zero (2 for a bad
+``replay``, ``tune``, ``params``. Errors print one line on stderr and exit non-zero (2 for a bad
 scenario or argument, 1 for a failure while running, 130 when interrupted).
 """
 
@@ -15,7 +15,7 @@ import pathlib
 import sys
 
 from pneu_teleop.core.batch import simulate_batch
-from pneu_teleop.core.config import load_scenario, parse_override, with_overrides
+from pneu_teleop.core.config import load_scenarios, parse_override, with_overrides
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.metrics import format_metric, METRIC_NAMES
 from pneu_teleop.core.simulation import CHANNEL_UNITS, simulate
@@ -101,20 +101,33 @@ def print_metrics(metrics, out):
         out.write(f'  {"unstable_at_s":24s} {metrics["unstable_at_s"]:.3f}\n')
 
 
-def load_scenario_or_bag(path, overrides=()):
+def load_scenario_or_bag(paths, overrides=()):
     """
-    Load a scenario from a parameter file, or from the parameter file a bag carries.
+    Load a scenario from parameter files (later ones override), or from a bag's one.
 
-    :param path: a ROS 2 parameter file or a bag directory
+    :param paths: ROS 2 parameter files, or one bag directory
     :param overrides: ``node.param=value`` strings
     :returns: the :class:`~pneu_teleop.core.config.Scenario`
-    :raises ConfigError: as :func:`~pneu_teleop.core.config.load_scenario`
+    :raises ConfigError: as :func:`~pneu_teleop.core.config.load_scenarios`
     """
-    if pathlib.Path(path).is_dir():
+    paths = [paths] if isinstance(paths, (str, pathlib.Path)) else list(paths)
+    if any(pathlib.Path(path).is_dir() for path in paths):
+        if len(paths) > 1:
+            raise ConfigError(f'{" ".join(map(str, paths))}: a bag is simulated alone')
         from pneu_teleop.bag.analysis import scenario_of
         from pneu_teleop.bag.reader import open_bag
-        return with_overrides(scenario_of(open_bag(path)), overrides)
-    return load_scenario(path, overrides)
+        return with_overrides(scenario_of(open_bag(paths[0])), overrides)
+    return load_scenarios(paths, overrides)
+
+
+def files_label(paths):
+    """
+    Name one or several scenario files as the reports do.
+
+    :param paths: the files
+    :returns: ``a.yaml`` or ``a.yaml + b.yaml``
+    """
+    return ' + '.join(str(path) for path in paths)
 
 
 def refuse_existing(path):
@@ -131,6 +144,7 @@ def cmd_simulate(args, out):
     :returns: the exit code
     """
     scenario = load_scenario_or_bag(args.file, args.set)
+    label = files_label(args.file)
     refuse_existing(args.record)
     result = simulate(scenario)
     if args.record:
@@ -141,9 +155,9 @@ def cmd_simulate(args, out):
         write_trajectories_csv(result.trajectories, args.csv)
     if args.plot:
         from pneu_teleop.plotting import plot_run
-        plot_run(result.trajectories, args.plot, title=f'{args.file}')
+        plot_run(result.trajectories, args.plot, title=label)
     if args.json:
-        json.dump({'scenario': str(args.file), 'overrides': list(args.set),
+        json.dump({'scenario': label, 'overrides': list(args.set),
                    'metrics': metrics_json(result.metrics), 'warnings': list(scenario.warnings)},
                   out, indent=2)
         out.write('\n')
@@ -151,7 +165,7 @@ def cmd_simulate(args, out):
     for warning in scenario.warnings:
         sys.stderr.write(f'warning: {warning}\n')
     controller, reference = scenario.controller, scenario.reference
-    out.write(f'{args.file}: {controller.mode}, {reference.trajectory}, '
+    out.write(f'{label}: {controller.mode}, {reference.trajectory}, '
               f'N = {controller.delay_steps} (plant {scenario.plant.delay_steps}, '
               f'{scenario.plant.delay_mode}), {reference.duration:g} s\n')
     print_metrics(result.metrics, out)
@@ -186,7 +200,7 @@ def cmd_sweep(args, out):
     :param out: where to print
     :returns: the exit code
     """
-    base = load_scenario(args.file, args.set)
+    base = load_scenarios(args.file, args.set)
     grids = [parse_grid(text) for text in args.grid]
     keys = [key for key, _ in grids]
     if len(set(keys)) != len(keys):
@@ -259,8 +273,10 @@ def build_parser():
     verbs = parser.add_subparsers(dest='verb', required=True, metavar='VERB')
 
     simulate_parser = verbs.add_parser('simulate', help='run a scenario offline (no ROS)')
-    simulate_parser.add_argument('file', help='scenario: a ROS 2 parameter file, or a bag '
-                                 '(its recorded scenario)')
+    simulate_parser.add_argument('file', nargs='+', metavar='FILE',
+                                 help='scenario: ROS 2 parameter files (later ones override '
+                                 'earlier ones, as repeated --params-file), or a bag (its '
+                                 'recorded scenario)')
     simulate_parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=V',
                                  help='override a parameter (repeatable)')
     simulate_parser.add_argument('--json', action='store_true', help='print JSON')
@@ -271,7 +287,8 @@ def build_parser():
     simulate_parser.set_defaults(handler=cmd_simulate)
 
     sweep_parser = verbs.add_parser('sweep', help='run every combination of parameter grids')
-    sweep_parser.add_argument('file', help='scenario: a ROS 2 parameter file')
+    sweep_parser.add_argument('file', nargs='+', metavar='FILE',
+                              help='scenario: ROS 2 parameter files, later ones overriding')
     sweep_parser.add_argument('--grid', action='append', required=True,
                               metavar='NODE.PARAM=V1,V2,...', help='values to sweep')
     sweep_parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=V',
@@ -294,6 +311,9 @@ def build_parser():
 
     from pneu_teleop.cli_bag import add_parsers
     add_parsers(verbs)
+
+    from pneu_teleop.cli_tune import add_parser as add_tune_parser
+    add_tune_parser(verbs)
 
     params_parser = verbs.add_parser('params', help='print the parameter reference (Markdown)')
     params_parser.set_defaults(handler=cmd_params)

@@ -9,7 +9,7 @@ import json
 import sys
 
 from pneu_teleop.cli import CommandError, metrics_json, print_metrics, refuse_existing
-from pneu_teleop.core.config import load_scenario
+from pneu_teleop.core.config import load_scenarios
 from pneu_teleop.core.metrics import format_metric
 
 # said on stderr once every node is up and the first state has arrived
@@ -23,7 +23,9 @@ def add_parser(verbs):
     :param verbs: the ``add_subparsers`` object
     """
     run_parser = verbs.add_parser('run', help='run the ROS 2 graph of a scenario')
-    run_parser.add_argument('file', help='scenario: a ROS 2 parameter file')
+    run_parser.add_argument('file', nargs='+', metavar='FILE',
+                            help='scenario: ROS 2 parameter files, later ones overriding '
+                            'earlier ones (each node gets them all, in order)')
     run_parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=V',
                             help='override a parameter (repeatable)')
     run_parser.add_argument('--lockstep', action='store_true',
@@ -49,31 +51,33 @@ def cmd_run(args, out):
     :returns: the exit code
     """
     from pneu_teleop.graph_run import GraphError, run_graph
-    scenario = load_scenario(args.file, args.set)
+    scenario = load_scenarios(args.file, args.set)
+    label = ' + '.join(args.file)
     refuse_existing(args.record)
     layout = 'composed' if args.composed else 'process per node'
     time_base = 'lockstep' if args.lockstep else 'real time'
     if not args.json:
-        out.write(f'{args.file}: {scenario.controller.mode}, {scenario.reference.trajectory}, '
+        out.write(f'{label}: {scenario.controller.mode}, {scenario.reference.trajectory}, '
                   f'{time_base}, {layout}\n')
         out.flush()
     try:
         run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
                         duration=args.duration, log_dir=args.logs, record=args.record,
-                        observe_forces=bool(args.plot), started=_say_running)
+                        observe_forces=bool(args.plot), started=_say_running,
+                        params_files=args.file)
     except GraphError as error:
         raise CommandError(str(error)) from None
     timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}
               for node, figures in sorted(run.timing.items())}
     if args.plot:
         from pneu_teleop.plotting import plot_bag, plot_run
-        title = f'{args.file}: ROS 2 graph, {time_base}, {layout}'
+        title = f'{label}: ROS 2 graph, {time_base}, {layout}'
         if args.record:
             plot_bag(run, scenario, args.plot, title=title)
         else:
             plot_run(run.trajectories(), args.plot, title=title)
     if args.json:
-        json.dump({'scenario': str(args.file), 'overrides': list(args.set),
+        json.dump({'scenario': label, 'overrides': list(args.set),
                    'lockstep': args.lockstep, 'composed': args.composed,
                    'metrics': metrics_json(run.metrics), 'timing': timing,
                    'samples': int(run.x1.size), 'missing_samples': run.missing,

@@ -169,7 +169,8 @@ class Observer:
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
-              progress=None, record=None, observe_forces=False, started=None):
+              progress=None, record=None, observe_forces=False, started=None,
+              params_files=()):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -187,6 +188,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :param observe_forces: without ``record``, also observe the measured and reflected
         forces (``GraphRun.force``, ``feedback``; NaN otherwise), as plots need
     :param started: ``None`` or a function called once the first state has arrived
+    :param params_files: the user's parameter files, given to every node in order before
+        the run's own file (which holds the same values merged, plus the run settings)
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
@@ -197,7 +200,9 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
                                             node_parameters)
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    ros_args = ['--ros-args']
+    for path in list(params_files) + [params_file]:
+        ros_args += ['--params-file', str(pathlib.Path(path).absolute())]
     groups = {'graph': 'pneu_teleop.nodes.graph'} if composed else dict(MODULES)
     if record:
         groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop

@@ -131,3 +131,52 @@ def plot_bag(run, scenario, path, title=''):
     plot_run(run.trajectories(), path, title, feedback=(
         f'{reflector.force_scale:g} x {reflector.source}', reflector.force_scale * source,
         run.feedback))
+
+
+def plot_tuning(problem, before, best, path):
+    """
+    Plot a tuning run: responses before and after, and the score against candidates.
+
+    Each scenario's response on the set's first and last plant, then the score of every
+    candidate with the best so far.
+
+    :param problem: the :class:`~pneu_teleop.core.tuning_problem.TuningProblem`, searched
+    :param before: the :class:`~pneu_teleop.core.tuning.Evaluation` of the starting gains
+    :param best: that of the tuned gains
+    :param path: the PNG to write
+    """
+    from pneu_teleop.core.config import with_overrides
+    from pneu_teleop.core.simulation import simulate
+    plt = _pyplot()
+    kinds = problem.kinds
+    fig, axes = plt.subplots(1, len(kinds) + 1, figsize=(5 * (len(kinds) + 1), 4))
+    plants = [0, len(problem.plants) - 1] if len(problem.plants) > 1 else [0]
+    for axis, kind in zip(axes, kinds):
+        for plant_index, style in zip(plants, (STYLES[0], STYLES[2])):
+            cases = [c for i, c in enumerate(problem.cases)
+                     if i // len(kinds) == plant_index and c.reference.trajectory == kind]
+            name = ' '.join(problem.plants[plant_index]) or 'nominal plant'
+            for label, evaluation, line in (('tuned', best, style), ('before', before,
+                                                                     STYLES[1])):
+                if not evaluation.simulated:
+                    continue
+                run = simulate(with_overrides(cases[0], [
+                    f'controller.{k}={v!r}' for k, v in evaluation.values.items()]))
+                axis.plot(run.trajectories.time, _truncated(run.trajectories.x1 * 1e3, 1e3),
+                          label=f'{label}, {name}', **line)
+        axis.plot(run.trajectories.time, run.trajectories.x1_ref * 1e3, label='reference',
+                  **REFERENCE_STYLE)
+        axis.set_xlabel('t (s)')
+        axis.set_ylabel('x1 (mm)')
+        axis.set_title(kind)
+        axis.legend(fontsize=6)
+    scores = np.array([e.score for e in problem.history])
+    evaluations = np.arange(1, scores.size + 1)
+    shown = np.where(np.isfinite(scores), scores, np.nan)
+    axes[-1].semilogy(evaluations, shown, '.', color='0.6', label='candidate')
+    axes[-1].semilogy(evaluations, np.minimum.accumulate(np.nan_to_num(shown, nan=np.inf)),
+                      label='best so far', **STYLES[0])
+    axes[-1].set_xlabel('candidates')
+    axes[-1].set_ylabel('score (objective; > 1e6: spec missed)')
+    axes[-1].legend(fontsize=7)
+    _save(plt, fig, path, 'pneu-teleop tune')

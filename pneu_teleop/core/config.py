@@ -170,6 +170,36 @@ def load_scenario(path: str | pathlib.Path | None = None, overrides: Iterable[st
     return _scenario(_overridden(given, overrides), source)
 
 
+def load_scenarios(paths: Iterable[str | pathlib.Path],
+                   overrides: Iterable[str] = ()) -> Scenario:
+    """
+    Read several parameter files into one scenario, later files overriding earlier ones.
+
+    As repeated ``--params-file`` arguments do in ROS 2: a parameter a later file sets for a
+    section replaces what an earlier file set for the same section. Each file is checked
+    alone first (unknown names, types, ranges), so an error names the file that holds the
+    value; rules that span parameters are checked on the merged result.
+
+    :param paths: the files, in order (one file: the same as :func:`load_scenario`)
+    :param overrides: ``node.param=value`` strings, applied after every file
+    :returns: a :class:`Scenario` whose ``source`` names every file, joined by ``' + '``
+    :raises ConfigError: naming the file, the parameter and the rule
+    """
+    paths = [str(path) for path in paths]
+    if len(paths) == 1:
+        return load_scenario(paths[0], overrides)
+    merged = {node: {} for node in
+              (param_table.SHARED,) + param_table.NODES + param_table.TOOL_NODES}
+    for path in paths:
+        given = {node: {} for node in merged}
+        for section, params in read_parameter_file(path).items():
+            given[_section_node(section, path)].update(params)
+        resolve_values(given, path)
+        for node, params in given.items():
+            merged[node].update(params)
+    return _scenario(_overridden(merged, overrides), ' + '.join(paths))
+
+
 def with_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:
     """
     Return a copy of a scenario with ``node.param=value`` overrides applied and re-validated.

@@ -1,0 +1,71 @@
+"""
+The paper's tuning cases with small budgets, and a tuned file through the lockstep graph.
+
+The README's "Automatic tuning" figures come from ``benchmark/tune_compare.py`` at larger
+budgets; these tests hold the verdicts that do not depend on the budget: the baseline meets
+the paper's specification on the plant without delay (so do Table 1's gains), and over delay
+15..25 and stiffness 50..200 the paper's own specification is reported unmet, with the rise
+time binding, and never claimed.
+"""
+
+import io
+import json
+import pathlib
+
+from pneu_teleop.cli import main
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper'
+SHORT = ['--set', 'master_reference.duration=1.5']
+ROBUST = ['--robust', 'plant_simulator.delay_steps=15..25',
+          '--robust', 'plant_simulator.disturbance.stiffness=50..200', '--robust-samples',
+          'grid:2']
+
+
+def run(argv):
+    out = io.StringIO()
+    code = main(argv, out=out)
+    return code, out.getvalue()
+
+
+@pytest.mark.slow
+def test_baseline_meets_the_papers_spec_without_delay():
+    code, text = run(['tune', str(PAPER / 'baseline_step.yaml'), *SHORT, '--tune',
+                      'controller.c1,controller.c2', '--scenarios', 'step,ramp',
+                      '--budget', '24', '--json'])
+    report = json.loads(text)
+    assert code == 0 and report['meets'] is True
+    assert report['before']['parameters'] == {'c1': 25.0, 'c2': 40.0}
+    assert report['before']['meets'] is True  # Table 1 meets it too (Table 2: rise 0.11 s)
+    assert report['tuned']['objective'] <= report['before']['objective']
+
+
+@pytest.mark.slow
+def test_the_papers_spec_over_the_robust_set_is_reported_unmet_with_rise_binding():
+    code, text = run(['tune', str(PAPER / 'adaptive_predictive_step.yaml'), *SHORT, *ROBUST,
+                      '--scenarios', 'step,ramp', '--budget', '24', '--json'])
+    report = json.loads(text)
+    assert code == 3 and report['meets'] is False and report['tuned']['meets'] is False
+    assert 'rise' in report['binding']
+    assert report['best_seen']['rise'] > 0.15
+    # Table 1's gains: 2.4 % overshoot in the worst case, as the issue's grid found
+    assert report['before']['worst_case']['overshoot'] == pytest.approx(2.36, abs=0.01)
+
+
+@pytest.mark.slow
+@pytest.mark.graph
+def test_a_tuned_file_through_the_lockstep_graph_equals_simulate(tmp_path):
+    scenario = str(ROOT / 'config' / 'actuator_16mm.yaml')
+    tuned = tmp_path / 'tuned.yaml'
+    short = ['--set', 'master_reference.duration=0.8']
+    code, _ = run(['tune', scenario, *short, '--spec', 'overshoot<=1', '--objective',
+                   'settle', '--budget', '24', '--workers', '1', '--out', str(tuned)])
+    assert code == 0
+    code, offline = run(['simulate', scenario, str(tuned), *short, '--json'])
+    assert code == 0
+    code, graph = run(['run', scenario, str(tuned), *short, '--lockstep', '--json'])
+    assert code == 0
+    graph = json.loads(graph)
+    assert graph['missing_samples'] == {}
+    assert graph['metrics'] == json.loads(offline)['metrics']
