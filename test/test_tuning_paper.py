@@ -13,6 +13,7 @@ import json
 import pathlib
 
 from pneu_teleop.cli import main
+from pneu_teleop.core.config import load_scenarios
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -58,10 +59,15 @@ def test_the_papers_spec_over_the_robust_set_is_reported_unmet_with_rise_binding
 def test_a_tuned_file_through_the_lockstep_graph_equals_simulate(tmp_path):
     scenario = str(ROOT / 'config' / 'actuator_16mm.yaml')
     tuned = tmp_path / 'tuned.yaml'
-    short = ['--set', 'master_reference.duration=0.8']
+    # a long lockstep timeout: on a loaded machine a node may wait seconds for the CPU, and
+    # the controller would rightly call its state stale and vent (bit-identity is the point)
+    short = ['--set', 'master_reference.duration=0.8', '--set', '/**.lockstep_timeout=60.0']
     code, _ = run(['tune', scenario, *short, '--spec', 'overshoot<=1', '--objective',
-                   'settle', '--budget', '24', '--workers', '1', '--out', str(tuned)])
+                   'settle', '--tune', 'controller.c1=5..15,controller.c2=20..60',
+                   '--scenarios', 'step', '--budget', '24', '--workers', '1', '--out',
+                   str(tuned)])
     assert code == 0
+    assert 5.0 <= load_scenarios([scenario, tuned]).controller.c1 <= 15.0  # not the file's 25
     code, offline = run(['simulate', scenario, str(tuned), *short, '--json'])
     assert code == 0
     code, graph = run(['run', scenario, str(tuned), *short, '--lockstep', '--json'])
