@@ -205,3 +205,51 @@ def test_the_tuned_file_loads_with_rcl(tmp_path):
         rclpy.try_shutdown(context=context)
     assert (c1, c2) == (expected.c1, expected.c2)
     assert isinstance(c1, float) and math.isfinite(c1)
+
+
+class _Bowl:
+    """A stand-in problem with the interface the optimisers use: a bowl at u = (0.3, 0.7)."""
+
+    def __init__(self):
+        from types import SimpleNamespace
+        from pneu_teleop.core.tuning import Evaluation
+        self.evaluation = Evaluation
+        self.base = SimpleNamespace(controller=SimpleNamespace(c1=10.0, damping=10.0),
+                                    sample_period=0.001)
+        self.tunables = parse_tunables('controller.c1=1..100,controller.damping=1..100', 0.001)
+        self.history = []
+        self.problem = TuningProblem.__new__(TuningProblem)
+        self.problem.tunables = self.tunables
+
+    def decode(self, unit):
+        return {'u0': float(unit[0]), 'u1': float(unit[1])}
+
+    def encode(self, values):
+        return self.problem.encode(values)
+
+    def evaluate(self, candidates):
+        done = []
+        for values in candidates:
+            score = (values['u0'] - 0.3) ** 2 + (values['u1'] - 0.7) ** 2
+            done.append(self.evaluation(values, simulated=True, score=score, stable=True))
+        self.history.extend(done)
+        return done
+
+    def scores(self, units):
+        import numpy as np
+        return np.array([e.score for e in self.evaluate([self.decode(u) for u in units])])
+
+
+@pytest.mark.parametrize('name', ['de', 'cma', 'optuna'])
+def test_each_optimizer_keeps_the_budget_is_seeded_and_descends(name):
+    from pneu_teleop.core.optimizers import optimize
+    runs = []
+    for _ in range(2):
+        bowl = _Bowl()
+        optimize(name, bowl, 48, 3)
+        runs.append([e.values for e in bowl.history])
+        assert 0 < len(bowl.history) <= 48
+        assert min(e.score for e in bowl.history) < 0.01
+        # optuna is told the scenario's own gains first (c1 = 10 on 1..100, log scale: 0.5)
+        assert bowl.history[0].values['u0'] == pytest.approx(0.5) or name != 'optuna'
+    assert runs[0] == runs[1]
