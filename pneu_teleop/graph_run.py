@@ -169,7 +169,8 @@ class Observer:
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
-              progress=None, record=None, observe_forces=False, started=None, hosts=None):
+              progress=None, record=None, observe_forces=False, started=None, hosts=None,
+              params_files=()):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -189,6 +190,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :param started: ``None`` or a function called once the first state has arrived
     :param hosts: ``None`` (one host) or a :class:`~pneu_teleop.graph_hosts.HostsLayout`:
         the nodes on two hosts joined by an emulated link (``GraphRun.link``: its figures)
+    :param params_files: the user's parameter files, given to every node in order before
+        the run's own file (which holds the same values merged, plus the run settings)
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
@@ -198,14 +201,14 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     with open_layout(hosts) as layout, layout.observer_host():
         run = _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
                          extra_parameters, node_parameters, progress, record, observe_forces,
-                         started, layout)
+                         started, layout, params_files)
     run.link = layout.report()
     return run
 
 
 def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
                extra_parameters, node_parameters, progress, record, observe_forces, started,
-               layout):
+               layout, params_files):
     """Run the graph on the layout's hosts (see :func:`run_graph`)."""
     duration = scenario.reference.duration if duration is None else duration
     work = pathlib.Path(log_dir or tempfile.mkdtemp(prefix='pneu_teleop_run_'))
@@ -214,7 +217,9 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
                                             node_parameters)
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    ros_args = ['--ros-args']
+    for path in list(params_files) + [params_file]:
+        ros_args += ['--params-file', str(pathlib.Path(path).absolute())]
     groups = {'graph': 'pneu_teleop.nodes.graph'} if composed else dict(MODULES)
     if record:
         groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop
