@@ -17,6 +17,7 @@ EXECUTABLES = {
     'graph': 'pneu_teleop.nodes.graph:main',
     'recorder': 'pneu_teleop.nodes.recorder:main',
     'replay': 'pneu_teleop.nodes.replay:main',
+    'live_view': 'pneu_teleop.nodes.live_view:main',
 }
 
 setup(
@@ -28,6 +29,8 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/config/paper', glob('config/paper/*.yaml')),
+        ('share/' + PACKAGE, ['config/foxglove_layout.json']),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.*')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -10,6 +10,7 @@ import sys
 
 from pneu_teleop.cli import CommandError, metrics_json, print_metrics, refuse_existing
 from pneu_teleop.core.config import load_scenario
+from pneu_teleop.core.live_view import check_address
 from pneu_teleop.core.metrics import format_metric
 
 # said on stderr once every node is up and the first state has arrived
@@ -37,7 +38,34 @@ def add_parser(verbs):
     run_parser.add_argument('--json', action='store_true', help='print JSON')
     run_parser.add_argument('--record', metavar='DIR',
                             help='record the run to this bag; the metrics come from it')
+    view = run_parser.add_argument_group('live view (Foxglove)')
+    view.add_argument('--view', action='store_true',
+                      help='run live_view too: the graph in Foxglove at ws://HOST:PORT')
+    view.add_argument('--view-port', type=int, default=8765, metavar='PORT',
+                      help='its port (default 8765)')
+    view.add_argument('--view-host', default='127.0.0.1', metavar='HOST',
+                      help='its address (default 127.0.0.1; another needs TLS or '
+                           '--view-insecure)')
+    view.add_argument('--view-tls-cert', default='', metavar='PEM', help='serve wss:// only')
+    view.add_argument('--view-tls-key', default='', metavar='PEM', help='the key of the cert')
+    view.add_argument('--view-insecure', action='store_true',
+                      help='allow plain ws:// on a non-loopback --view-host')
     run_parser.set_defaults(handler=cmd_run)
+
+
+def view_parameters(args):
+    """
+    Return the ``live_view`` parameters of ``run --view``, or ``None`` without ``--view``.
+
+    :param args: parsed arguments
+    :returns: {name: value} or ``None``
+    :raises ConfigError: a non-loopback address without TLS or --view-insecure
+    """
+    if not args.view:
+        return None
+    check_address(args.view_host, args.view_tls_cert, args.view_tls_key, args.view_insecure)
+    return {'host': args.view_host, 'port': args.view_port, 'tls_cert': args.view_tls_cert,
+            'tls_key': args.view_tls_key, 'insecure': args.view_insecure}
 
 
 def cmd_run(args, out):
@@ -51,6 +79,7 @@ def cmd_run(args, out):
     from pneu_teleop.graph_run import GraphError, run_graph
     scenario = load_scenario(args.file, args.set)
     refuse_existing(args.record)
+    view = view_parameters(args)
     layout = 'composed' if args.composed else 'process per node'
     time_base = 'lockstep' if args.lockstep else 'real time'
     if not args.json:
@@ -60,7 +89,7 @@ def cmd_run(args, out):
     try:
         run = run_graph(scenario, lockstep=args.lockstep, composed=args.composed,
                         duration=args.duration, log_dir=args.logs, record=args.record,
-                        observe_forces=bool(args.plot), started=_say_running)
+                        observe_forces=bool(args.plot), started=_say_running, view=view)
     except GraphError as error:
         raise CommandError(str(error)) from None
     timing = {node: {key: figures.get(key) for key in TIMING_KEYS if key in figures}

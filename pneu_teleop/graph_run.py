@@ -41,6 +41,7 @@ from trajectory_msgs.msg import JointTrajectory
 MODULES = {name: f'pneu_teleop.nodes.{name}' for name in NODES}
 _NEVER = Future()
 RECORDER_MODULE = 'pneu_teleop.nodes.recorder'
+VIEW_MODULE = 'pneu_teleop.nodes.live_view'
 
 
 # a lockstep run may take this many times its simulated duration (a loaded machine)
@@ -169,7 +170,7 @@ class Observer:
 
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
-              progress=None, record=None, observe_forces=False, started=None):
+              progress=None, record=None, observe_forces=False, started=None, view=None):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -187,12 +188,16 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     :param observe_forces: without ``record``, also observe the measured and reflected
         forces (``GraphRun.force``, ``feedback``; NaN otherwise), as plots need
     :param started: ``None`` or a function called once the first state has arrived
+    :param view: ``None``, or the ``live_view`` parameters ({name: value}): run it too (its
+        own process), serving the graph to Foxglove
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
     duration = scenario.reference.duration if duration is None else duration
     work = pathlib.Path(log_dir or tempfile.mkdtemp(prefix='pneu_teleop_run_'))
     work.mkdir(parents=True, exist_ok=True)
+    if view is not None:
+        node_parameters = {**(node_parameters or {}), 'live_view': dict(view)}
     params_file, record = _write_parameters(scenario, work, lockstep, record, extra_parameters,
                                             node_parameters)
     env = dict(os.environ)
@@ -201,6 +206,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     groups = {'graph': 'pneu_teleop.nodes.graph'} if composed else dict(MODULES)
     if record:
         groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop
+    if view is not None:
+        groups['live_view'] = VIEW_MODULE  # its own process: a slow browser never reaches it
     context = rclpy.Context()
     rclpy.init(context=context)
     observer = Observer(context, lean=bool(record), forces=observe_forces, lockstep=lockstep)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.errors import ConfigError, StabilityError
+from pneu_teleop.core.live_view import check_address
 from pneu_teleop.core.stability import stability_violations
 
 
@@ -352,3 +353,42 @@ def replay_config(node_values: dict, source: str = '') -> ReplayConfig:
     if not node_values['bag']:
         raise ConfigError(f'{prefix}replay.bag: the bag directory to replay is required')
     return _build(ReplayConfig, node_values, topics=tuple(node_values['topics']))
+
+
+@dataclass(frozen=True)
+class LiveViewConfig:
+    """The live view's settings (see the parameter table)."""
+
+    host: str
+    port: int
+    tls_cert: str
+    tls_key: str
+    insecure: bool
+    view_rates: dict
+    drain_period: float
+    message_backlog: int
+    nodes: tuple
+    panel_parameters: tuple
+    call_timeout: float
+    graph_period: float
+
+
+def live_view_config(node_values: dict, source: str = '') -> LiveViewConfig:
+    """
+    Build a :class:`LiveViewConfig` and check its address rule.
+
+    :param node_values: the live view's resolved parameters
+    :param source: what to name in error messages
+    :returns: the configuration
+    :raises ConfigError: a non-loopback address without TLS or ``insecure``
+    """
+    prefix = f'{source}: ' if source else ''
+    try:
+        check_address(node_values['host'], node_values['tls_cert'], node_values['tls_key'],
+                      node_values['insecure'])
+    except ConfigError as error:
+        raise ConfigError(f'{prefix}{error}') from None
+    rates = {role: node_values[f'view_rate.{role}'] for role in param_table.VIEW_ROLES}
+    return _build(LiveViewConfig, node_values, view_rates=rates,
+                  nodes=tuple(node_values['nodes']),
+                  panel_parameters=tuple(node_values['panel_parameters']))

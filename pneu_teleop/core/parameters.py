@@ -36,9 +36,10 @@ REFLECTOR = 'force_reflector'
 NODES = (MASTER, PLANT, CONTROLLER, REFLECTOR)
 RECORDER = 'recorder'
 REPLAY = 'replay'
+LIVE_VIEW = 'live_view'
 # nodes around the loop: they may have sections in a scenario file, but are no part of
 # the scenario's numerics
-TOOL_NODES = (RECORDER, REPLAY)
+TOOL_NODES = (RECORDER, REPLAY, LIVE_VIEW)
 
 CONTROLLER_MODES = ('baseline', 'adaptive', 'predictive', 'adaptive_predictive')
 PREDICTOR_INPUTS = ('control_law', 'issued')
@@ -398,6 +399,50 @@ REPLAY_PARAMS = (
        read_only=True, **_NON_NEGATIVE),
 )
 
+# live_view: per-topic rates to the browser, by role (the 1 kHz topics at 100 Hz)
+VIEW_ROLES = {'reference': 100.0, 'state': 100.0, 'command': 100.0, 'force': 100.0,
+              'estimate': 100.0, 'feedback': 100.0, 'diagnostics': 0.0,
+              'parameter_events': 0.0}
+
+# the Parameters panel: the controller's gains and modes
+PANEL_PARAMETERS = tuple(f'/{CONTROLLER}.{name}' for name in (
+    'mode', 'c1', 'c2', 'c3', 'predictor_inputs', 'mode_switch_blend', 'safe_mode',
+    'known_disturbance'))
+
+LIVE_VIEW_PARAMS = (
+    _p('host', STRING, '127.0.0.1', '',
+       'Address the Foxglove WebSocket server binds to; another than 127.0.0.1 needs TLS '
+       '(tls_cert, tls_key) or insecure: the panel can vent the actuator and change gains',
+       read_only=True),
+    _p('port', INTEGER, 8765, '', 'TCP port of the server (0: any free port)', low=0,
+       high=65535, read_only=True),
+    _p('tls_cert', STRING, '', '', 'PEM certificate file: serve wss:// only (with tls_key)',
+       read_only=True),
+    _p('tls_key', STRING, '', '', 'PEM PKCS#8 private key file of tls_cert', read_only=True),
+    _p('insecure', BOOL, False, '',
+       'Allow a plain ws:// server on an address other than 127.0.0.1', read_only=True),
+) + tuple(
+    _p(f'view_rate.{role}', DOUBLE, rate, 'Hz',
+       f'Most messages per second of the {role} topic sent to clients (0: every message)',
+       low=0.0, high=1e4) for role, rate in VIEW_ROLES.items()) + (
+    _p('drain_period', DOUBLE, 0.01, 's',
+       'How often received messages are taken from the middleware and forwarded',
+       low=0.001, high=0.1, read_only=True),
+    _p('message_backlog', INTEGER, 1024, 'messages',
+       'Outgoing messages buffered per client; the oldest is dropped when full', low=16,
+       high=1 << 20, read_only=True),
+    _p('nodes', STRING_ARRAY, list(NODES), '',
+       'Nodes whose parameters and services (reset_fault, enable) the panels reach',
+       read_only=True),
+    _p('panel_parameters', STRING_ARRAY, list(PANEL_PARAMETERS), '',
+       'What the Parameters panel lists (as /node.name; any parameter of nodes can still '
+       'be got and set by name); empty: every parameter of every node', read_only=True),
+    _p('call_timeout', DOUBLE, 2.0, 's',
+       'Longest wait for a node to answer a parameter or service request', **_POSITIVE),
+    _p('graph_period', DOUBLE, 2.0, 's', 'How often the connection graph is refreshed',
+       low=0.1, high=60.0),
+)
+
 TABLE = {
     SHARED: SHARED_PARAMS,
     CONTROLLER: CONTROLLER_PARAMS,
@@ -406,6 +451,7 @@ TABLE = {
     REFLECTOR: REFLECTOR_PARAMS,
     RECORDER: RECORDER_PARAMS,
     REPLAY: REPLAY_PARAMS,
+    LIVE_VIEW: LIVE_VIEW_PARAMS,
 }
 
 

@@ -36,3 +36,18 @@ TOPIC_TYPES = {
 
 # what a recorder takes by default: DESIGN 3 without /clock, plus the parameter changes
 RECORDED_TOPICS = tuple(TOPICS.values()) + (DIAGNOSTICS, PARAMETER_EVENTS)
+
+# what the live view forwards, by the role its view_rate parameter is named after
+VIEWED_TOPICS = {**TOPICS, 'diagnostics': DIAGNOSTICS, 'parameter_events': PARAMETER_EVENTS}
+
+# the services the live view's panels call: (service name relative to its node, type)
+NODE_SERVICES = {
+    'controller': (('reset_fault', 'std_srvs/srv/Trigger'), ('enable', 'std_srvs/srv/SetBool')),
+}
+
+# their definitions, as ros2msg text for the Foxglove service schemas (std_srvs, Jazzy;
+# test_live_view checks them against rclpy's field lists)
+SERVICE_DEFINITIONS = {
+    'std_srvs/srv/Trigger': ('', 'bool success\nstring message\n'),
+    'std_srvs/srv/SetBool': ('bool data\n', 'bool success\nstring message\n'),
+}

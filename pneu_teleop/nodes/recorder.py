@@ -42,12 +42,10 @@ from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.node_configs import recorder_config
 from pneu_teleop.interface.qos import MATCH_SETTLE_S
-from pneu_teleop.interface.topics import TOPIC_TYPES
-from pneu_teleop.interface.wire import message_class
 from pneu_teleop.nodes.lifecycle import run_nodes
 from pneu_teleop.nodes.qos import record_qos
+from pneu_teleop.nodes.raw_intake import intake_node, RawIntake, topic_type
 from pneu_teleop.nodes.teleop_node import TeleopNode
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
 
@@ -83,36 +81,6 @@ def params_files(argv):
     return files
 
 
-def _never_called(data):
-    """Do nothing: the intake node is never spun; its subscriptions are drained instead."""
-
-
-class _Intake:
-    """A raw subscription of the intake node, drained by the recorder's own timer."""
-
-    def __init__(self, intake_node, topic, type_name, qos):
-        self.topic = topic
-        self.type_name = type_name
-        self.subscription = intake_node.create_subscription(
-            message_class(type_name), topic, _never_called, qos, raw=True)
-        self.channel_registered = False
-
-    def take_all(self, batch):
-        subscription = self.subscription
-        take = subscription.handle.take_message  # what the executors call: public API
-        message_type = subscription.msg_type
-        while True:
-            taken = take(message_type, True)
-            if taken is None:
-                return
-            info = taken[1]
-            batch.append((info['received_timestamp'], self, taken[0],
-                          info['source_timestamp'], info['publication_sequence_number'] or 0))
-
-    def publisher_count(self):
-        return self.subscription.get_publisher_count()
-
-
 class RecorderNode(TeleopNode):
     """
     Record the graph's topics to a bag.
@@ -132,9 +100,7 @@ class RecorderNode(TeleopNode):
         self.intakes = {}
         self.intake_qos = record_qos(self.run.lockstep)
         # a second node that no executor spins: its subscriptions are drained by on_drain
-        self.intake_node = Node(f'{self.get_name()}_intake', namespace=self.get_namespace(),
-                                context=self.context, start_parameter_services=False,
-                                enable_rosout=False)
+        self.intake_node = intake_node(self)
         self.fault = ''
         self.closed = False
         self.ready_since = None
@@ -181,14 +147,6 @@ class RecorderNode(TeleopNode):
             self._guard(self.writer.add_metadata, bag_format.SCENARIO_RECORD,
                         {'parameters.yaml': '\n'.join(texts), 'path': ' '.join(files)})
 
-    def _type_of(self, topic):
-        if topic in TOPIC_TYPES:
-            return TOPIC_TYPES[topic]
-        for name, types in self.get_topic_names_and_types():
-            if name == topic and types:
-                return types[0]
-        return None
-
     def on_discover(self):
         """Subscribe to topics as their types become known; ``start_topic`` last."""
         start = self.config.start_topic
@@ -199,9 +157,9 @@ class RecorderNode(TeleopNode):
             self._subscribe(start)
 
     def _subscribe(self, topic):
-        type_name = self._type_of(topic)
+        type_name = topic_type(self, topic)
         if type_name is not None:
-            self.intakes[topic] = _Intake(self.intake_node, topic, type_name, self.intake_qos)
+            self.intakes[topic] = RawIntake(self.intake_node, topic, type_name, self.intake_qos)
 
     def _start_gate_open(self):
         """

@@ -1,0 +1,382 @@
+"""
+The live view's Parameters and Services capabilities: requests go to the owning nodes.
+
+A Foxglove parameter is named ``/<node>.<parameter>`` (as ``foxglove_bridge`` names them).
+Getting and setting call the node's own parameter services (``rcl_interfaces`` ListParameters,
+GetParameters, SetParameters) with rclpy clients, so the node's validation decides: a rejected
+set (an unstable gain) answers the client with the value unchanged and a status message with
+the node's reason. Parameter changes from anywhere (``/parameter_events``) are pushed to the
+clients that subscribed to them. Services (``reset_fault``, ``enable``) are forwarded the same
+way. The SDK calls these methods on its own threads; the calls wait, with ``call_timeout``,
+for the executor (in the node's thread) to deliver the answer.
+"""
+
+import importlib
+import threading
+
+from foxglove import (
+    MessageSchema, Parameter, ParameterType as FoxgloveType, Schema, Service, ServiceSchema)
+from foxglove.websocket import ServerListener, StatusLevel
+from pneu_teleop.interface.topics import NODE_SERVICES, SERVICE_DEFINITIONS
+from rcl_interfaces.msg import Parameter as RosParameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from rclpy.serialization import deserialize_message, serialize_message
+
+SEPARATOR = '.'
+_VALUE_FIELDS = {
+    ParameterType.PARAMETER_BOOL: 'bool_value',
+    ParameterType.PARAMETER_INTEGER: 'integer_value',
+    ParameterType.PARAMETER_DOUBLE: 'double_value',
+    ParameterType.PARAMETER_STRING: 'string_value',
+    ParameterType.PARAMETER_BYTE_ARRAY: 'byte_array_value',
+    ParameterType.PARAMETER_BOOL_ARRAY: 'bool_array_value',
+    ParameterType.PARAMETER_INTEGER_ARRAY: 'integer_array_value',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'double_array_value',
+    ParameterType.PARAMETER_STRING_ARRAY: 'string_array_value',
+}
+_HINTS = {ParameterType.PARAMETER_DOUBLE: FoxgloveType.Float64,
+          ParameterType.PARAMETER_DOUBLE_ARRAY: FoxgloveType.Float64Array,
+          ParameterType.PARAMETER_BYTE_ARRAY: FoxgloveType.ByteArray}
+
+
+class CallError(RuntimeError):
+    """A node did not answer a parameter or service request."""
+
+
+def split_name(full_name):
+    """
+    Split a Foxglove parameter name into node and parameter.
+
+    :param full_name: ``/controller.c1`` (node names hold no dots; parameters may)
+    :returns: (``controller``, ``c1``)
+    :raises ValueError: for a name without node
+    """
+    node, dot, name = full_name.lstrip('/').partition(SEPARATOR)
+    if not (node and dot and name):
+        raise ValueError(f'{full_name!r}: a parameter is named /<node>.<parameter>')
+    return node, name
+
+
+def to_foxglove(full_name, value):
+    """
+    Convert an rcl ParameterValue to a Foxglove parameter.
+
+    :param full_name: ``/node.name``
+    :param value: the :class:`rcl_interfaces.msg.ParameterValue`
+    :returns: the :class:`foxglove.Parameter`, or ``None`` for an unset one
+    """
+    field = _VALUE_FIELDS.get(value.type)
+    if field is None:
+        return None
+    native = getattr(value, field)
+    if value.type == ParameterType.PARAMETER_BYTE_ARRAY:
+        native = bytes(b[0] if isinstance(b, bytes) else b for b in native)
+    elif not isinstance(native, (bool, int, float, str)):
+        native = list(native)
+    return Parameter(full_name, value=native, type=_HINTS.get(value.type))
+
+
+def to_ros(value, kind):
+    """
+    Convert a native value to an rcl ParameterValue of the parameter's current type.
+
+    A whole number for a double (a panel edits ``15`` for ``15.0``) becomes that double; any
+    other mismatch keeps the value's own type, so the node rejects it with its reason.
+
+    :param value: bool, int, float, str or a list of them
+    :param kind: the parameter's current :class:`ParameterType` constant
+    :returns: the :class:`rcl_interfaces.msg.ParameterValue`
+    """
+    if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and \
+            not isinstance(value, bool):
+        value = float(value)
+    elif kind == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(value, list):
+        value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                 for v in value]
+    kind = _kind_of(value)
+    result = ParameterValue(type=kind)
+    setattr(result, _VALUE_FIELDS[kind], value)
+    return result
+
+
+def _kind_of(value):
+    if isinstance(value, bool):
+        return ParameterType.PARAMETER_BOOL
+    if isinstance(value, int):
+        return ParameterType.PARAMETER_INTEGER
+    if isinstance(value, float):
+        return ParameterType.PARAMETER_DOUBLE
+    if isinstance(value, str):
+        return ParameterType.PARAMETER_STRING
+    if isinstance(value, bytes):
+        return ParameterType.PARAMETER_BYTE_ARRAY
+    kinds = {_kind_of(item) for item in value} or {ParameterType.PARAMETER_STRING}
+    if kinds == {ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE}:
+        kinds = {ParameterType.PARAMETER_DOUBLE}
+    return {ParameterType.PARAMETER_BOOL: ParameterType.PARAMETER_BOOL_ARRAY,
+            ParameterType.PARAMETER_INTEGER: ParameterType.PARAMETER_INTEGER_ARRAY,
+            ParameterType.PARAMETER_DOUBLE: ParameterType.PARAMETER_DOUBLE_ARRAY}.get(
+        kinds.pop() if len(kinds) == 1 else None, ParameterType.PARAMETER_STRING_ARRAY)
+
+
+def service_class(type_name):
+    """
+    Import the Python class of a service type.
+
+    :param type_name: ``package/srv/Name``
+    :returns: the class
+    """
+    package, _, name = type_name.partition('/srv/')
+    return getattr(importlib.import_module(f'{package}.srv'), name)
+
+
+def service_schema(type_name):
+    """
+    Return the Foxglove schema of a service type (ros2msg text, CDR payloads).
+
+    :param type_name: e.g. ``std_srvs/srv/Trigger``
+    :returns: the :class:`foxglove.ServiceSchema`
+    """
+    request, response = SERVICE_DEFINITIONS[type_name]
+
+    def part(suffix, text):
+        return MessageSchema(encoding='cdr', schema=Schema(
+            name=f'{type_name}_{suffix}', encoding='ros2msg', data=text.encode()))
+    return ServiceSchema(name=type_name, request=part('Request', request),
+                         response=part('Response', response))
+
+
+class NodeBridge(ServerListener):
+    """
+    The server listener: parameters and services of the graph's nodes, and the graph.
+
+    :param node: the live view node (creates the clients; its executor delivers answers)
+    :param config: the :class:`~pneu_teleop.core.node_configs.LiveViewConfig`
+    """
+
+    def __init__(self, node, config):
+        self.node = node
+        self.config = config
+        self.server = None  # set once the server runs
+        self.subscribed = set()
+        self.graph_subscribed = False
+        self.lock = threading.Lock()
+        self.clients = {}
+        for name in config.nodes:
+            self.clients[name] = {
+                'list': node.create_client(ListParameters, f'/{name}/list_parameters'),
+                'get': node.create_client(GetParameters, f'/{name}/get_parameters'),
+                'set': node.create_client(SetParameters, f'/{name}/set_parameters')}
+
+    # calls ------------------------------------------------------------------------------
+    def call(self, client, request):
+        """
+        Call a service and wait for its answer (from a thread other than the executor's).
+
+        :param client: the rclpy client
+        :param request: the request
+        :returns: the response
+        :raises CallError: no server, or no answer within ``call_timeout``
+        """
+        if not client.service_is_ready():
+            raise CallError(f'{client.srv_name}: no such service (is the node running?)')
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(self.config.call_timeout):
+            client.remove_pending_request(future)
+            raise CallError(f'{client.srv_name}: no answer within {self.config.call_timeout} s')
+        return future.result()
+
+    def _clients_of(self, node_name):
+        clients = self.clients.get(node_name)
+        if clients is None:
+            raise CallError(f'/{node_name}: not one of live_view.nodes {list(self.clients)}')
+        return clients
+
+    def get_values(self, node_name, names):
+        """
+        Get parameters of one node.
+
+        :param node_name: e.g. ``controller``
+        :param names: parameter names of that node
+        :returns: {name: rcl ParameterValue}
+        """
+        response = self.call(self._clients_of(node_name)['get'],
+                             GetParameters.Request(names=list(names)))
+        return dict(zip(names, response.values))
+
+    def list_names(self, node_name):
+        """
+        List every parameter of a node.
+
+        :param node_name: e.g. ``controller``
+        :returns: the names
+        """
+        response = self.call(self._clients_of(node_name)['list'], ListParameters.Request())
+        return list(response.result.names)
+
+    # ServerListener: parameters -----------------------------------------------------------
+    def _requested(self, full_names):
+        """Group requested names by node; none means the panel's list (or everything)."""
+        by_node = {}
+        if not full_names:
+            full_names = list(self.config.panel_parameters)
+            if not full_names:
+                for node_name in self.clients:
+                    try:
+                        by_node[node_name] = self.list_names(node_name)
+                    except CallError as error:
+                        self._status(str(error), StatusLevel.Warning)
+                return by_node
+        for full_name in full_names:
+            node_name, name = split_name(full_name)
+            by_node.setdefault(node_name, []).append(name)
+        return by_node
+
+    def on_get_parameters(self, client, param_names, request_id=None):
+        """
+        Answer a client's getParameters from the owning nodes.
+
+        :param client: the client
+        :param param_names: ``/node.name`` names (none: the panel's list)
+        :param request_id: echoed by the SDK
+        :returns: the parameters that exist
+        """
+        result = []
+        try:
+            requested = self._requested(param_names)
+        except ValueError as error:
+            self._status(str(error), StatusLevel.Warning)
+            return result
+        for node_name, names in requested.items():
+            try:
+                values = self.get_values(node_name, names)
+            except CallError as error:
+                self._status(str(error), StatusLevel.Warning)
+                continue
+            for name, value in values.items():
+                parameter = to_foxglove(f'/{node_name}.{name}', value)
+                if parameter is not None:
+                    result.append(parameter)
+        return result
+
+    def on_set_parameters(self, client, parameters, request_id=None):
+        """
+        Set parameters through the owning nodes; return what each node holds afterwards.
+
+        A rejected change keeps the node's value, and its reason goes to the clients as a
+        warning status.
+
+        :param client: the client
+        :param parameters: :class:`foxglove.Parameter` with their new values
+        :param request_id: echoed by the SDK
+        :returns: the parameters as the nodes hold them now
+        """
+        by_node = {}
+        for parameter in parameters:
+            try:
+                node_name, name = split_name(parameter.name)
+            except ValueError as error:
+                self._status(str(error), StatusLevel.Warning)
+                continue
+            by_node.setdefault(node_name, []).append((name, parameter.get_value()))
+        result = []
+        for node_name, changes in by_node.items():
+            try:
+                result.extend(self._set_on(node_name, changes))
+            except CallError as error:
+                self._status(str(error), StatusLevel.Error)
+        return result
+
+    def _set_on(self, node_name, changes):
+        names = [name for name, _ in changes]
+        current = self.get_values(node_name, names)
+        request = SetParameters.Request(parameters=[
+            RosParameter(name=name, value=to_ros(value, current[name].type))
+            for name, value in changes])
+        response = self.call(self._clients_of(node_name)['set'], request)
+        for (name, _), outcome in zip(changes, response.results):
+            if not outcome.successful:
+                message = f'/{node_name}.{name} not set: {outcome.reason}'
+                self.node.get_logger().warning(message)
+                self._status(message, StatusLevel.Warning)
+        after = self.get_values(node_name, names)
+        return [p for p in (to_foxglove(f'/{node_name}.{name}', value)
+                            for name, value in after.items()) if p is not None]
+
+    def on_parameters_subscribe(self, param_names):
+        """
+        Remember the names clients follow (``/parameter_events`` pushes them).
+
+        :param param_names: ``/node.name`` names
+        """
+        with self.lock:
+            self.subscribed.update(param_names)
+
+    def on_parameters_unsubscribe(self, param_names):
+        """
+        Forget names no client follows any more.
+
+        :param param_names: ``/node.name`` names
+        """
+        with self.lock:
+            self.subscribed.difference_update(param_names)
+
+    def on_parameter_event(self, event):
+        """
+        Push changed values of followed parameters to the clients.
+
+        :param event: a :class:`rcl_interfaces.msg.ParameterEvent`
+        """
+        node_name = event.node.lstrip('/')
+        with self.lock:
+            followed = set(self.subscribed)
+        changed = [to_foxglove(f'/{node_name}.{p.name}', p.value)
+                   for p in list(event.new_parameters) + list(event.changed_parameters)
+                   if f'/{node_name}.{p.name}' in followed]
+        changed = [p for p in changed if p is not None]
+        if changed and self.server is not None:
+            self.server.publish_parameter_values(changed)
+
+    # ServerListener: the connection graph ------------------------------------------------
+    def on_connection_graph_subscribe(self):
+        """Start publishing the connection graph (the node's timer does it)."""
+        self.graph_subscribed = True
+
+    def on_connection_graph_unsubscribe(self):
+        """Stop publishing the connection graph."""
+        self.graph_subscribed = False
+
+    # services ---------------------------------------------------------------------------
+    def services(self):
+        """
+        Return the Foxglove services: each managed node's services of ``NODE_SERVICES``.
+
+        :returns: a list of :class:`foxglove.Service`
+        """
+        result = []
+        for node_name in self.config.nodes:
+            for service, type_name in NODE_SERVICES.get(node_name, ()):
+                full_name = f'/{node_name}/{service}'
+                srv = service_class(type_name)
+                client = self.node.create_client(srv, full_name)
+                result.append(Service(full_name, schema=service_schema(type_name),
+                                      handler=self._handler(client, srv)))
+        return result
+
+    def _handler(self, client, srv):
+        def handle(request):
+            if srv.Request.get_fields_and_field_types():
+                message = deserialize_message(bytes(request.payload), srv.Request)
+            else:
+                message = srv.Request()  # an empty request: its CDR has no member to read
+            response = self.call(client, message)
+            self.node.get_logger().info(f'{client.srv_name} called from the live view')
+            return serialize_message(response)
+        return handle
+
+    def _status(self, message, level):
+        self.node.get_logger().warning(message, throttle_duration_sec=1.0)
+        if self.server is not None:
+            self.server.publish_status(message, level)
