@@ -107,7 +107,7 @@ def main():
                                                                    client)
         client.close()
         for role in VIEW_ROLES:
-            watch.set('live_view', f'view_rate.{role}', 0.0)
+            watch.set_parameter('live_view', f'view_rate.{role}', 0.0)
         client = _connect(url)
         results['client, full rate, reading'] = _phase(watch, view, args.seconds, client)
         client.close()

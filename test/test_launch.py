@@ -21,7 +21,8 @@ import sys
 import pytest
 import yaml
 
-from _waiting import wait_until
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _waiting import wait_until  # noqa: E402, I100
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / 'launch' / 'teleop.launch.yaml'
@@ -30,7 +31,7 @@ NODES = ('master_reference', 'plant_simulator', 'controller', 'force_reflector')
 # launch_ros imports composition_interfaces (a rosidl package: no wheel exists) for its
 # composable-node actions, which this file does not use. Only in this test's environment,
 # and only where the real package is missing, a module that refuses every use stands in.
-COMPOSITION_STANDIN = '''
+COMPOSITION_STANDIN = """
 class _Unavailable:
     def __init__(self, *args, **kwargs):
         raise RuntimeError('composition_interfaces is not installed: no composable nodes')
@@ -42,7 +43,7 @@ class LoadNode:
 
 
 UnloadNode = ListNodes = LoadNode
-'''
+"""
 
 
 def _actions():
@@ -189,8 +190,8 @@ def test_ros2_launch_starts_the_graph_with_its_parameters(prefix, tmp_path, cont
         wait_until(lambda: expected <= _node_names(lister) or process.poll() is not None,
                    60, 'the launched nodes')
         assert process.poll() is None, log.read_text()
-        assert _parameters(context, 'controller', ['mode', 'c1']) == {'mode': 'adaptive',
-                                                                       'c1': 25.0}
+        controller = _parameters(context, 'controller', ['mode', 'c1'])
+        assert controller == {'mode': 'adaptive', 'c1': 25.0}
         assert _parameters(context, 'master_reference', ['trajectory'])['trajectory'] == 'step'
         # the plant waits for the controller and the recorder
         assert _parameters(context, 'plant_simulator', ['wait_for_subscribers']) == {

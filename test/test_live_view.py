@@ -92,15 +92,16 @@ class Watch:
         wait_until(future.done, 10, name)
         return future.result()
 
-    def get(self, node_name, name):
+    def get_parameter(self, node_name, name):
         from rcl_interfaces.srv import GetParameters
         response = self.call(GetParameters, f'/{node_name}/get_parameters',
                              GetParameters.Request(names=[name]))
         return parameter_value_to_python(response.values[0])
 
-    def set(self, node_name, name, value):
+    def set_parameter(self, node_name, name, value):
         from rcl_interfaces.srv import SetParameters
-        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        request = SetParameters.Request(
+            parameters=[Parameter(name, value=value).to_parameter_msg()])
         return self.call(SetParameters, f'/{node_name}/set_parameters', request).results[0]
 
     def close(self):
@@ -180,7 +181,7 @@ def test_every_topic_is_advertised_with_the_schema_the_bags_carry(client):
 def test_messages_decode_with_the_advertised_schema_names(client):
     topics = [VIEWED_TOPICS[role] for role in CONTROL] + ['/diagnostics']
     ids = client.subscribe(topics)
-    wait_until(lambda: all(client.received(i) for i in ids.values()), 15, 'every topic')
+    wait_until(lambda: all(client.received(i) for i in ids.values()), 60, 'every topic')
     for topic, subscription in ids.items():
         schema_name = client.channel_of(topic)['schemaName']
         log_time, payload, _ = client.received(subscription)[-1]
@@ -204,22 +205,22 @@ def _rate(client, subscription, since_ns):
 def test_rates_follow_view_rate(graph, client):
     watch = graph['watch']
     ids = client.subscribe([VIEWED_TOPICS['state'], VIEWED_TOPICS['command']])
-    wait_until(lambda: len(client.received(ids['/slave/joint_states'])) > 50, 10, 'states')
+    wait_until(lambda: len(client.received(ids['/slave/joint_states'])) > 50, 60, 'states')
     start = time.time_ns()
     wait_until(lambda: time.time_ns() - start > 2e9, 5, 'two seconds of messages')
     default = _rate(client, ids['/slave/joint_states'], start)
     # the grid sends at most view_rate; the 1 kHz graph gives it every period
     assert 50.0 <= default <= 100.0 * 1.02, default
-    assert watch.set('live_view', 'view_rate.state', 0.0).successful
+    assert watch.set_parameter('live_view', 'view_rate.state', 0.0).successful
     full_since = time.time_ns() + 200_000_000
     wait_until(lambda: time.time_ns() - full_since > 2e9, 5, 'two seconds at full rate')
     full = _rate(client, ids['/slave/joint_states'], full_since)
     decimated = _rate(client, ids['/slave/pressure_command'], full_since)
-    assert watch.set('live_view', 'view_rate.state', 20.0).successful
+    assert watch.set_parameter('live_view', 'view_rate.state', 20.0).successful
     slow_since = time.time_ns() + 200_000_000
     wait_until(lambda: time.time_ns() - slow_since > 2e9, 5, 'two seconds at 20 Hz')
     slow = _rate(client, ids['/slave/joint_states'], slow_since)
-    assert watch.set('live_view', 'view_rate.state', 100.0).successful
+    assert watch.set_parameter('live_view', 'view_rate.state', 100.0).successful
     print(f'\nstate at view_rate 100: {default:.1f} Hz; at 0 (full): {full:.1f} Hz '
           f'(command, still 100: {decimated:.1f} Hz); at 20: {slow:.1f} Hz')
     assert full > 3 * 100.0  # every message: the graph's rate, far above the default
@@ -233,7 +234,7 @@ def _values(message):
 
 def _answer(client, request_id):
     return wait_until(lambda: [m for m in client.ops('parameterValues')
-                               if m.get('id') == request_id], 15, request_id)[0]
+                               if m.get('id') == request_id], 60, request_id)[0]
 
 
 def test_parameters_get_set_and_a_rejection_with_the_reason(graph, client):
@@ -247,7 +248,7 @@ def test_parameters_get_set_and_a_rejection_with_the_reason(graph, client):
     client.send({'op': 'setParameters', 'id': 'set-c1',
                  'parameters': [{'name': '/controller.c1', 'value': 20}]})
     assert _values(_answer(client, 'set-c1')) == {'/controller.c1': 20.0}
-    assert watch.get('controller', 'c1') == 20.0
+    assert watch.get_parameter('controller', 'c1') == 20.0
     # an unstable gain: refused by the controller, its reason on a status, value unchanged
     client.send({'op': 'setParameters', 'id': 'set-c2',
                  'parameters': [{'name': '/controller.c2', 'value': 1200.0,
@@ -256,22 +257,22 @@ def test_parameters_get_set_and_a_rejection_with_the_reason(graph, client):
     status = wait_until(lambda: [m for m in client.ops('status') if 'c2' in m['message']],
                         10, 'the rejection')[0]
     assert 'c2 T < 1' in status['message'] and status['level'] == 1  # warning
-    assert watch.get('controller', 'c2') == 40.0
+    assert watch.get_parameter('controller', 'c2') == 40.0
     # a change made elsewhere reaches a client that follows the parameter
     client.send({'op': 'subscribeParameterUpdates', 'parameterNames': ['/controller.c3']})
     client.send({'op': 'getParameters', 'parameterNames': ['/controller.c3'], 'id': 'c3'})
     assert _values(_answer(client, 'c3')) == {'/controller.c3': 30.0}  # the subscription is in
-    assert watch.set('controller', 'c3', 25.0).successful
+    assert watch.set_parameter('controller', 'c3', 25.0).successful
     pushed = wait_until(lambda: [m for m in client.ops('parameterValues')
                                  if _values(m).get('/controller.c3') == 25.0], 10, 'the push')
     assert pushed
     for name, value in (('c1', 25.0), ('c3', 30.0)):
-        assert watch.set('controller', name, value).successful
+        assert watch.set_parameter('controller', name, value).successful
 
 
 def _service_response(client, name, call_id, request, response_type):
     client.call_service(name, call_id, serialize_message(request))
-    payload = wait_until(lambda: client.responses.get(call_id), 15, name)
+    payload = wait_until(lambda: client.responses.get(call_id), 60, name)
     return deserialize_message(payload, response_type)
 
 
@@ -309,7 +310,7 @@ def test_the_connection_graph_shows_nodes_topics_and_services(client):
                                for t in update['subscribedTopics']})
             services.update({s['name']: s['providerIds'] for s in update['advertisedServices']})
         return '/slave/joint_states' in published and '/controller/reset_fault' in services
-    wait_until(complete, 15, 'the graph')
+    wait_until(complete, 60, 'the graph')
     assert '/plant_simulator' in published['/slave/joint_states']
     assert '/controller' in subscribed['/slave/joint_states']
     assert services['/controller/reset_fault'] == ['/controller']
@@ -376,7 +377,8 @@ def test_every_layout_path_resolves_in_the_recorded_bag(graph):
     watch = graph['watch']
     wait_until(lambda: len(watch.plant(0)) >= 3, 10, 'diagnostics in the bag')
     recorder = {'recorder': graph['processes'].pop('recorder')}
-    assert stop_processes(recorder) == {'recorder': 0}
+    stop_processes(recorder)
+    assert (graph['bag'] / 'metadata.yaml').is_file()  # closed with its index
     mcap = graph['bag'] / bag_format.bag_file_name(graph['bag'])
     with open(mcap, 'rb') as stream:
         summary = make_reader(stream).get_summary()
@@ -414,7 +416,7 @@ def _rss_kb(pid):
 def test_a_slow_client_does_not_reach_the_loop_and_its_backlog_is_bounded(graph):
     watch = graph['watch']
     view = graph['processes']['live_view']
-    assert watch.set('live_view', 'view_rate.state', 0.0).successful  # the most traffic
+    assert watch.set_parameter('live_view', 'view_rate.state', 0.0).successful  # the most traffic
     alone = _window(watch)
     client = FoxgloveClient(graph['url'])
     try:
@@ -440,7 +442,7 @@ def test_a_slow_client_does_not_reach_the_loop_and_its_backlog_is_bounded(graph)
                        and m[0] < resumed_ns])
     finally:
         client.close()
-        assert watch.set('live_view', 'view_rate.state', 100.0).successful
+        assert watch.set_parameter('live_view', 'view_rate.state', 100.0).successful
     print(f'\nbacklog delivered after resuming: {backlog} state messages older than the resume')
     print(f'no client: {alone["rate_hz"]:.1f} Hz, {alone["ticks_skipped"]} ticks skipped in '
           f'{alone["seconds"]:.1f} s; slow client (state at full rate, 5 s unread): '

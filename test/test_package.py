@@ -21,7 +21,7 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXECUTABLES = ('master_reference', 'plant_simulator', 'controller', 'force_reflector',
-               'graph', 'recorder', 'replay', 'pneu-teleop')
+               'graph', 'recorder', 'replay', 'live_view', 'pneu-teleop')
 
 
 @pytest.fixture(scope='module')
@@ -53,6 +53,8 @@ def test_install_layout_for_ros2_run(prefix):
             'pneu_teleop').is_file()
     assert (prefix / 'share' / 'pneu_teleop' / 'package.xml').is_file()
     assert (prefix / 'share' / 'pneu_teleop' / 'config' / 'teleop.yaml').is_file()
+    assert (prefix / 'share' / 'pneu_teleop' / 'foxglove_layout.json').is_file()
+    assert (prefix / 'share' / 'pneu_teleop' / 'launch' / 'teleop.launch.yaml').is_file()
     assert len(list((prefix / 'share' / 'pneu_teleop' / 'config' / 'paper').glob('*.yaml'))) \
         == 9
 

@@ -178,7 +178,7 @@ class NodeBridge(ServerListener):
         :returns: the response
         :raises CallError: no server, or no answer within ``call_timeout``
         """
-        if not client.service_is_ready():
+        if not client.wait_for_service(timeout_sec=self.config.call_timeout):
             raise CallError(f'{client.srv_name}: no such service (is the node running?)')
         future = client.call_async(request)
         done = threading.Event()
