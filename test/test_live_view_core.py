@@ -72,3 +72,11 @@ def test_defaults_from_the_table():
     assert config.panel_parameters == PANEL_PARAMETERS
     assert config.nodes == ('master_reference', 'plant_simulator', 'controller',
                             'force_reflector')
+
+
+def test_run_view_refuses_another_address_without_tls_in_one_line(capsys):
+    from pneu_teleop.cli import main
+    code = main(['run', 'config/teleop.yaml', '--view', '--view-host', '0.0.0.0'])
+    error = capsys.readouterr().err
+    assert code == 2 and error.count('\n') == 1
+    assert 'live_view.host' in error and '--view' not in error.split(':')[0]
