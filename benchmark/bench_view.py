@@ -56,6 +56,10 @@ def _phase(watch, view, seconds, client=None):
     wait_until(lambda: time.monotonic() - start >= seconds, seconds + 5, 'the phase')
     end = time.monotonic()
     reports = [(t, r) for t, r in watch.plant(start) if t <= end]
+    if len(reports) < 2:  # a machine too loaded to deliver the plant's 1 Hz diagnostics
+        return {'plant_reports': len(reports), 'span_s': round(end - start, 1),
+                'live_view_cpu_percent': round(100 * (cpu_seconds(view.pid) - cpu) /
+                                               (end - start), 1)}
     first, last = reports[0][1], reports[-1][1]
     span = reports[-1][0] - reports[0][0]
     return {'plant_rate_hz': round((last['sample'] - first['sample']) / span, 1),
