@@ -41,6 +41,7 @@ from trajectory_msgs.msg import JointTrajectory
 MODULES = {name: f'pneu_teleop.nodes.{name}' for name in NODES}
 _NEVER = Future()
 RECORDER_MODULE = 'pneu_teleop.nodes.recorder'
+VIEW_MODULE = 'pneu_teleop.nodes.live_view'
 
 
 # a lockstep run may take this many times its simulated duration (a loaded machine)
@@ -170,7 +171,7 @@ class Observer:
 def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=None,
               startup_timeout=60.0, extra_parameters=None, node_parameters=None,
               progress=None, record=None, observe_forces=False, started=None, hosts=None,
-              params_files=()):
+              params_files=(), view=None):
     """
     Run a scenario's ROS 2 graph and observe it.
 
@@ -192,6 +193,8 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
         the nodes on two hosts joined by an emulated link (``GraphRun.link``: its figures)
     :param params_files: the user's parameter files, given to every node in order before
         the run's own file (which holds the same values merged, plus the run settings)
+    :param view: ``None``, or the ``live_view`` parameters ({name: value}): run it too (its
+        own process), serving the graph to Foxglove
     :returns: a :class:`GraphRun`
     :raises GraphError: when the graph does not start or does not finish in time
     """
@@ -201,18 +204,20 @@ def run_graph(scenario, lockstep=False, composed=False, duration=None, log_dir=N
     with open_layout(hosts) as layout, layout.observer_host():
         run = _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
                          extra_parameters, node_parameters, progress, record, observe_forces,
-                         started, layout, params_files)
+                         started, layout, params_files, view)
     run.link = layout.report()
     return run
 
 
 def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
                extra_parameters, node_parameters, progress, record, observe_forces, started,
-               layout, params_files):
+               layout, params_files, view):
     """Run the graph on the layout's hosts (see :func:`run_graph`)."""
     duration = scenario.reference.duration if duration is None else duration
     work = pathlib.Path(log_dir or tempfile.mkdtemp(prefix='pneu_teleop_run_'))
     work.mkdir(parents=True, exist_ok=True)
+    if view is not None:
+        node_parameters = {**(node_parameters or {}), 'live_view': dict(view)}
     params_file, record = _write_parameters(scenario, work, lockstep, record, extra_parameters,
                                             node_parameters)
     env = dict(os.environ)
@@ -223,6 +228,8 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
     groups = {'graph': 'pneu_teleop.nodes.graph'} if composed else dict(MODULES)
     if record:
         groups['recorder'] = RECORDER_MODULE  # its own process: it never blocks the loop
+    if view is not None:
+        groups['live_view'] = VIEW_MODULE  # its own process: a slow browser never reaches it
     context = rclpy.Context()
     rclpy.init(context=context)
     observer = Observer(context, lean=bool(record), forces=observe_forces, lockstep=lockstep)
