@@ -64,9 +64,9 @@ def spy(supervisor):
     calls = []
     compute = supervisor.controller.compute
 
-    def recording(x1, x2, refs):
+    def recording(x1, x2, refs, effort=0.0):
         calls.append((x1, x2, tuple(tuple(column) for column in refs)))
-        return compute(x1, x2, refs)
+        return compute(x1, x2, refs, effort)
     supervisor.controller.compute = recording
     return calls
 

@@ -4,7 +4,8 @@ The batch engine: many scenarios at once, vectorised with numpy across scenarios
 Scenarios are grouped by what fixes the shape of the computation (sample period, substeps,
 run length, preview, controller mode, nominal N, predictor inputs, number of tissue layers,
 square wave on or off); within a group every per-scenario number (gains, masses,
-disturbance terms, delays, seeds) is an array element. The control laws are the very
+disturbance terms, delays, seeds) is an array element. Scenarios with ``delay_adaptation``
+on, whose N moves during the run, are simulated one by one with the scalar loop. The control laws are the very
 functions the scalar controller calls (:mod:`pneu_teleop.core.control_laws`), and the plant
 and disturbance are element-wise twins of the scalar ones, with the operations in the same
 order, so each scenario's trajectories equal :func:`~pneu_teleop.core.simulation.simulate`
@@ -23,7 +24,7 @@ from pneu_teleop.core.control_laws import (
     command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
 from pneu_teleop.core.plant import DelaySchedule, PlantArray
 from pneu_teleop.core.simulation import (
-    reference_table, score, SimulationResult, Trajectories)
+    reference_table, score, simulate, SimulationResult, Trajectories)
 
 GAIN_NAMES = ('c1', 'c2', 'c3', 'damping', 'mass', 'piston_area', 'known_disturbance',
               'pressure_min', 'pressure_max')
@@ -43,7 +44,7 @@ def group_key(scenario: Scenario) -> tuple:
     return (scenario.sample_period, plant.integration_step, reference.samples,
             reference.preview_steps, controller.mode, controller.delay_steps,
             controller.predictor_inputs, plant.disturbance.layer_count,
-            plant.disturbance.square_amplitude != 0.0)
+            plant.disturbance.square_amplitude != 0.0, controller.delay_adaptation != 'off')
 
 
 # Below this many scenarios a second process costs more than it saves.
@@ -110,6 +111,23 @@ def _worker_context():
     return context
 
 
+def _run_scalar(scenarios, counter, keep):
+    """
+    Run scenarios whose N moves (delay adaptation) one by one, with the scalar loop.
+
+    With ``follow`` each scenario's N changes at its own samples, which the vectorised
+    predictor (one N per group) cannot express; the scalar loop is the reference anyway.
+    """
+    results = []
+    for scenario in scenarios:
+        result = simulate(scenario)
+        results.append(result if keep else SimulationResult(scenario, None, result.metrics))
+        if counter.report is not None:
+            counter.done += scenario.reference.samples
+            counter.report(counter.done, counter.total)
+    return results
+
+
 def _run_chunk(job):
     scenarios, trajectories = job
     return _run_group(scenarios, SimpleNamespace(done=0, total=0, report=None), trajectories)
@@ -143,6 +161,8 @@ def _reference_columns(scenarios, samples):
 
 def _run_group(scenarios, counter, keep=True):
     first = scenarios[0]
+    if first.controller.delay_adaptation != 'off':
+        return _run_scalar(scenarios, counter, keep)
     count = len(scenarios)
     samples = first.reference.samples
     preview = first.reference.preview_steps

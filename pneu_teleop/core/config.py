@@ -306,6 +306,12 @@ def scenario_from_values(values: dict[str, dict], given: dict[str, dict],
     plant = plant_config(values[param_table.PLANT], source)
     reference = reference_config(values[param_table.MASTER], source)
     reflector = reflector_config(values[param_table.REFLECTOR], source)
+    if controller.delay_adaptation == 'follow' and \
+            reference.preview_steps < controller.delay_max:
+        raise ConfigError(f'{source}: master_reference.preview_steps: preview_steps >= '
+                          f'controller.delay_max is required with delay_adaptation follow '
+                          f'(the preview must cover the largest N in use), got '
+                          f'{reference.preview_steps} < {controller.delay_max}')
     warnings = tuple(stability_advisories(controller.c1, controller.delay_steps,
                                           controller.sample_period))
     return Scenario(controller, plant, reference, reflector, values, given, warnings, source)

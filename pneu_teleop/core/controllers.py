@@ -17,11 +17,13 @@ added to the new law's output and decays with the time constant ``mode_switch_bl
 (0 switches hard). A parameter change never resets the estimator.
 """
 
+import dataclasses
 import math
 from typing import Callable, Sequence
 
 from pneu_teleop.core.control_laws import (
     command, disturbance_estimate, estimator_update, PREDICTIVE_MODES)
+from pneu_teleop.core.delay_adaptation import DelayAdaptation
 from pneu_teleop.core.node_configs import ControllerConfig
 from pneu_teleop.core.parameters import MAX_DELAY_STEPS
 
@@ -55,6 +57,7 @@ class Controller:
 
     def __init__(self, config):
         self.config = config
+        self.user_config = config  # as configured: delay_steps is N unless follow moves it
         self._pending = None
         self._setup(config)
         self.reset()
@@ -66,11 +69,15 @@ class Controller:
         self._decay = math.exp(-config.sample_period / blend) if blend > 0.0 else 0.0
 
     def reset(self) -> None:
-        """Forget all history: d_hat = 0, commands issued before now are 0."""
+        """Forget all history: d_hat = 0, commands issued before now are 0, N as configured."""
+        self._setup(self.user_config)
         self.d_hat = 0.0
         self.estimate = 0.0
         self._blend = 0.0
         self._history = [0.0] * MAX_DELAY_STEPS
+        self.samples = 0
+        self.adaptation = None if self.config.delay_adaptation == 'off' else \
+            DelayAdaptation(self.config)
 
     def configure(self, config: ControllerConfig) -> None:
         """
@@ -85,6 +92,34 @@ class Controller:
         """Return the last issued command u_{k-1} (0 before the first)."""
         return self._history[-1]
 
+    def _following(self, new):
+        """Return the configuration to switch to: follow keeps the N it found."""
+        user, self.user_config = self.user_config, new
+        if new.delay_adaptation == 'off':
+            self.adaptation = None
+        elif self.adaptation is None or new.delay_source != user.delay_source:
+            self.adaptation = DelayAdaptation(new)
+        else:
+            self.adaptation.configure(new)
+        if new.delay_adaptation == 'follow' and new.delay_steps == user.delay_steps:
+            return dataclasses.replace(new, delay_steps=self.config.delay_steps)
+        return new
+
+    def _switch(self, new, x1, x2, refs):
+        """Change the configuration bumplessly: the old law's command is blended out."""
+        if new == self.config:
+            return
+        before = self._law(self.config, x1, x2, refs)
+        self._setup(new)
+        self._blend += before - self._law(new, x1, x2, refs)
+        if self._decay == 0.0:
+            self._blend = 0.0
+
+    @property
+    def delay_in_use(self) -> int:
+        """Return the N the predictor uses now."""
+        return self.config.delay_steps
+
     def _law(self, config, x1, x2, refs):
         steps = config.delay_steps
         issued = None
@@ -93,24 +128,31 @@ class Controller:
         return command(config, config.mode, steps, x1, x2, self.d_hat, refs, issued,
                        self._saturate)
 
-    def compute(self, x1: float, x2: float, refs: Sequence[Sequence[float]]) -> float:
+    def compute(self, x1: float, x2: float, refs: Sequence[Sequence[float]],
+                effort: float = 0.0) -> float:
         """
-        Compute u_k from x(t_k) and the reference window; update the estimator.
+        Compute u_k from x(t_k) and the reference window; update the estimators.
+
+        With ``delay_adaptation`` on, the delay estimator takes this sample's measurement
+        first, and in ``follow`` a new N applies from this sample on, bumplessly.
 
         :param x1: position x1(t_k) (m)
         :param x2: rate x2(t_k) (m/s)
         :param refs: (x1D, x2D, x3D) sequences for t_k, t_k + T, ...; the last point is
             held beyond the end
+        :param effort: the state's effort, A u_applied over the last sample (N); 0 when
+            the state has none
         :returns: u_k (Pa), within [pressure_min, pressure_max]
         """
         if self._pending is not None:
             new, self._pending = self._pending, None
-            if new != self.config:
-                before = self._law(self.config, x1, x2, refs)
-                self._setup(new)
-                self._blend += before - self._law(new, x1, x2, refs)
-                if self._decay == 0.0:
-                    self._blend = 0.0
+            self._switch(self._following(new), x1, x2, refs)
+        adaptation = self.adaptation
+        if adaptation is not None:
+            z = adaptation.measurement(x2, effort, self.estimate)
+            steps = adaptation.step(self.samples, z, self.config.delay_steps)
+            if steps is not None:
+                self._switch(dataclasses.replace(self.config, delay_steps=steps), x1, x2, refs)
         config = self.config
         pressure = self._law(config, x1, x2, refs)
         if self._blend != 0.0:
@@ -124,6 +166,9 @@ class Controller:
             else pressure
         self.d_hat = estimator_update(config, acting, self.d_hat, x2)
         history = self._history
+        if adaptation is not None:
+            adaptation.push_command(pressure - history[-1])
+        self.samples += 1
         history.append(pressure)
         if len(history) > 2 * MAX_DELAY_STEPS:
             del history[:-MAX_DELAY_STEPS]

@@ -42,6 +42,16 @@ class ControllerConfig:
     start_enabled: bool = _default(param_table.CONTROLLER, 'start_enabled')
     state_timeout: float = _default(param_table.CONTROLLER, 'state_timeout')
     reference_timeout: float = _default(param_table.CONTROLLER, 'reference_timeout')
+    delay_adaptation: str = _default(param_table.CONTROLLER, 'delay_adaptation')
+    delay_source: str = _default(param_table.CONTROLLER, 'delay_source')
+    delay_min: int = _default(param_table.CONTROLLER, 'delay_min')
+    delay_max: int = _default(param_table.CONTROLLER, 'delay_max')
+    delay_window: float = _default(param_table.CONTROLLER, 'delay_window')
+    delay_excitation: float = _default(param_table.CONTROLLER, 'delay_excitation')
+    delay_min_confidence: float = _default(param_table.CONTROLLER, 'delay_min_confidence')
+    delay_hysteresis: float = _default(param_table.CONTROLLER, 'delay_hysteresis')
+    delay_confirm_time: float = _default(param_table.CONTROLLER, 'delay_confirm_time')
+    delay_mismatch_time: float = _default(param_table.CONTROLLER, 'delay_mismatch_time')
     sample_period: float = _default(param_table.CONTROLLER, 'sample_period')
 
 
@@ -83,6 +93,9 @@ class PlantConfig:
     delay_steps: int = _default(param_table.PLANT, 'delay_steps')
     delay_mode: str = _default(param_table.PLANT, 'delay_mode')
     delay_min_steps: int = _default(param_table.PLANT, 'delay_min_steps')
+    delay_schedule: tuple = _default(param_table.PLANT, 'delay_schedule')
+    delay_schedule_interpolation: str = _default(param_table.PLANT,
+                                                 'delay_schedule_interpolation')
     seed: int = _default(param_table.PLANT, 'seed')
     integration_step: float = _default(param_table.PLANT, 'integration_step')
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
@@ -194,6 +207,15 @@ def controller_config(node_values: dict, source: str = '') -> ControllerConfig:
     if problems:
         raise StabilityError(f'{source}: controller: gains break the stability condition '
                              f'{problems[0]}')
+    if not config.delay_min <= config.delay_max:
+        raise ConfigError(f'{source}: controller.delay_min: delay_min <= delay_max is '
+                          f'required, got {config.delay_min} > {config.delay_max}')
+    if config.delay_adaptation != 'off' and \
+            not config.delay_min <= config.delay_steps <= config.delay_max:
+        raise ConfigError(f'{source}: controller.delay_steps: delay_min <= delay_steps <= '
+                          f'delay_max is required with delay_adaptation '
+                          f'{config.delay_adaptation}, got {config.delay_steps} outside '
+                          f'[{config.delay_min}, {config.delay_max}]')
     if not config.pressure_min < config.pressure_max:
         raise ConfigError(f'{source}: controller.pressure_min: pressure_min < pressure_max '
                           f'is required, got {config.pressure_min:g} >= '
@@ -216,7 +238,9 @@ def plant_config(node_values: dict, source: str = '') -> PlantConfig:
     layers = {name: tuple(value) for name, value in disturbance_values.items()
               if name.startswith('layer_')}
     disturbance = _build(DisturbanceConfig, disturbance_values, **layers)
-    config = _build(PlantConfig, node_values, disturbance=disturbance)
+    config = _build(PlantConfig, node_values, disturbance=disturbance,
+                    delay_schedule=tuple(node_values.get('delay_schedule', ())))
+    _check_schedule(config, source)
     ratio = config.sample_period / config.integration_step
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         raise ConfigError(f'{source}: plant_simulator.integration_step: sample_period must be '
@@ -236,6 +260,25 @@ def plant_config(node_values: dict, source: str = '') -> PlantConfig:
         raise ConfigError(f'{source}: plant_simulator.disturbance.layer_depths: must be '
                           f'strictly increasing, got {list(depths)}')
     return config
+
+
+def _check_schedule(config, source):
+    schedule = config.delay_schedule
+    name = f'{source}: plant_simulator.delay_schedule'
+    if not schedule:
+        return
+    if config.delay_mode != 'fixed':
+        raise ConfigError(f'{name}: a schedule needs delay_mode fixed (the random delay of '
+                          f'Figure 9 has none)')
+    if len(schedule) % 2:
+        raise ConfigError(f'{name}: must be pairs t, D (an even count), got {len(schedule)} '
+                          f'values')
+    times, delays = schedule[0::2], schedule[1::2]
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise ConfigError(f'{name}: times must be strictly increasing, got {list(times)}')
+    if any(d != int(d) or not 0 <= d <= param_table.MAX_DELAY_STEPS for d in delays):
+        raise ConfigError(f'{name}: delays must be whole numbers in [0, '
+                          f'{param_table.MAX_DELAY_STEPS}], got {list(delays)}')
 
 
 def reference_config(node_values: dict, source: str = '') -> ReferenceConfig:

@@ -46,12 +46,15 @@ TRAJECTORIES = ('step', 'ramp', 'sine', 'hold', 'waypoints', 'device')
 DELAY_MODES = ('fixed', 'random')
 REFLECTOR_SOURCES = ('sensor', 'estimate')
 SAFE_MODES = ('vent', 'hold')
+DELAY_ADAPTATIONS = ('off', 'monitor', 'follow')
+DELAY_SOURCES = ('force', 'position')
 EXECUTORS = ('events', 'single_threaded', 'multi_threaded')
 COMPRESSIONS = ('none', 'zstd', 'lz4')
 # DESIGN section 3 without /clock, plus /parameter_events (the run's parameter changes)
 RECORDED_TOPICS = ['/master/reference', '/slave/joint_states', '/slave/pressure_command',
                    '/slave/force', '/controller/disturbance_estimate',
-                   '/master/force_feedback', '/diagnostics', '/parameter_events']
+                   '/master/force_feedback', '/diagnostics', '/parameter_events',
+                   '/controller/delay_estimate']
 
 MAX_DELAY_STEPS = 1000
 DELAY_STEPS = 20  # the paper's N
@@ -150,6 +153,9 @@ def _check_type(spec, value):
             raise ConfigError(f'expects true or false, got {value!r}')
         return value
     if spec.kind == STRING:
+        if isinstance(value, bool):
+            raise ConfigError(f'expects a string, got {value!r} (YAML reads on, off, yes, no '
+                              f"unquoted as booleans: quote it, e.g. 'off')")
         if not isinstance(value, str):
             raise ConfigError(f'expects a string, got {value!r}')
         return value
@@ -243,6 +249,36 @@ CONTROLLER_PARAMS = (
     _p('reference_timeout', DOUBLE, 0.1, 's',
        'A reference older than this (wall clock) is stale: fault and safe command',
        **_POSITIVE),
+    _p('delay_adaptation', STRING, 'off', '',
+       'Online delay estimation: off; monitor (estimate, publish, warn when it differs from '
+       'N for longer than delay_mismatch_time); follow (N follows the estimate, with '
+       'hysteresis, within [delay_min, delay_max]; needs preview_steps >= delay_max)',
+       choices=DELAY_ADAPTATIONS),
+    _p('delay_source', STRING, 'force', '',
+       'What the delay is estimated from: force (effort of the state = A u_applied) or '
+       'position (the Euler model and the disturbance estimate)', choices=DELAY_SOURCES,
+       read_only=True),
+    _p('delay_min', INTEGER, 1, 'samples', 'Smallest candidate delay of the estimator',
+       low=0, high=MAX_DELAY_STEPS, read_only=True),
+    _p('delay_max', INTEGER, 50, 'samples', 'Largest candidate delay of the estimator',
+       low=0, high=MAX_DELAY_STEPS, read_only=True),
+    _p('delay_window', DOUBLE, 0.1, 's', 'Sliding window of the delay estimator',
+       low=0.003, high=10.0, read_only=True),
+    _p('delay_excitation', DOUBLE, 1e-4, 'Pa',
+       'Least rms change of the command per sample (about its mean, over the window) for '
+       'the estimate to move; below it the estimate holds', **_POSITIVE),
+    _p('delay_min_confidence', DOUBLE, 0.5, '',
+       'Least confidence (best against second-best lag, normalised) for the estimate to '
+       'move', low=0.0, high=1.0),
+    _p('delay_hysteresis', DOUBLE, 0.3, 'samples',
+       'follow: N changes when the estimate is more than 0.5 + this from it', low=0.0,
+       high=10.0),
+    _p('delay_confirm_time', DOUBLE, 0.02, 's',
+       'follow: the rounded estimate must hold one value, off N, this long before N moves',
+       low=0.0, high=10.0),
+    _p('delay_mismatch_time', DOUBLE, 0.5, 's',
+       'Warn when the estimate differs from N (beyond the hysteresis) for longer than this',
+       **_POSITIVE),
 )
 
 PLANT_PARAMS = (
@@ -250,8 +286,20 @@ PLANT_PARAMS = (
     _p('damping', DOUBLE, 10.0, 'N s/m', 'Viscous damping b (Eq. 1)', **_NON_NEGATIVE),
     _p('piston_area', DOUBLE, 1.0, 'm^2', 'Piston area A (Eq. 1)', **_POSITIVE),
     _p('delay_steps', INTEGER, DELAY_STEPS, 'samples',
-       'True input delay (the maximum when random; the shared delay_steps, unless set here)',
-       low=0, high=MAX_DELAY_STEPS, read_only=True),
+       'True input delay (the maximum when random; the shared delay_steps, unless set here). '
+       'Settable while running (fixed mode): the new delay applies from the next sample on, '
+       'and replaces the schedule',
+       low=0, high=MAX_DELAY_STEPS),
+    _p('delay_schedule', DOUBLE_ARRAY, [], 's, samples',
+       'Fixed mode: the true delay over time as flat pairs t1, D1, t2, D2, ... (ROS 2 '
+       'parameters have no nested lists: [[t, D], ...] is written flat); delay_steps before '
+       't1, D_i from the first sample with k T >= t_i; times strictly increasing, D whole '
+       'numbers',
+       low=0.0, high=1e9, read_only=True),
+    _p('delay_schedule_interpolation', STRING, 'step', '',
+       'step: the delay jumps at each schedule time; linear: it drifts linearly from one '
+       'point to the next (rounded to whole samples), delay_steps to D1 from t = 0',
+       choices=('step', 'linear'), read_only=True),
     _p('delay_mode', STRING, 'fixed', '',
        'fixed: always delay_steps; random: a fresh uniform integer in '
        '[delay_min_steps, delay_steps] every sample', choices=DELAY_MODES, read_only=True),

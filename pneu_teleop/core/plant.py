@@ -8,6 +8,9 @@ index is negative), held constant over the sample, where ``D_k`` is ``delay_step
 ``delay_mode: random``, a fresh uniform integer in ``[delay_min_steps, delay_steps]``.
 """
 
+import bisect
+import math
+
 import numpy as np
 
 from pneu_teleop.core.disturbance import Disturbance, DisturbanceArray, square_sign
@@ -19,7 +22,8 @@ class DelaySchedule:
 
     Random delays are drawn in fixed blocks from ``numpy.random.default_rng(seed)``, so the
     sequence is the same whether it is read one sample at a time (the ROS plant) or all at
-    once (the offline simulator).
+    once (the offline simulator). A fixed delay may follow ``delay_schedule`` (steps, or a
+    linear drift rounded half up to whole samples), or be set live with :meth:`set_delay`.
 
     :param config: a :class:`~pneu_teleop.core.node_configs.PlantConfig`
     """
@@ -31,17 +35,49 @@ class DelaySchedule:
         self.steps = config.delay_steps
         self.low = config.delay_min_steps
         self.seed = config.seed
+        self.period = config.sample_period
+        schedule = config.delay_schedule
+        self.times = tuple(schedule[0::2])
+        self.delays = tuple(int(d) for d in schedule[1::2])
+        self.linear = config.delay_schedule_interpolation == 'linear'
         self.reset()
 
     def reset(self) -> None:
-        """Restart the sequence from sample 0."""
+        """Restart the sequence from sample 0 (a live setting is forgotten)."""
         self._rng = np.random.default_rng(self.seed)
         self._blocks = []
+        self._live = None  # (from sample, delay) once set live
 
     @property
     def max_delay(self) -> int:
         """Return the largest delay the schedule can produce."""
-        return self.steps
+        return max((self.steps,) + self.delays)
+
+    def set_delay(self, k: int, steps: int) -> None:
+        """
+        Make the delay ``steps`` from sample k on, in place of the schedule (fixed mode).
+
+        :param k: the first sample it applies to
+        :param steps: the new delay (samples)
+        """
+        self._live = (k, steps)
+
+    def _scheduled(self, k):
+        live = self._live
+        if live is not None and k >= live[0]:
+            return live[1]
+        times = self.times
+        if not times:
+            return self.steps
+        t = k * self.period
+        i = bisect.bisect_right(times, t)  # points at or before t
+        if not self.linear:
+            return self.steps if i == 0 else self.delays[i - 1]
+        if i == len(times):
+            return self.delays[-1]
+        t0, d0 = (0.0, self.steps) if i == 0 else (times[i - 1], self.delays[i - 1])
+        t1, d1 = times[i], self.delays[i]
+        return math.floor(d0 + (d1 - d0) * (t - t0) / (t1 - t0) + 0.5)
 
     def delay(self, k: int) -> int:
         """
@@ -51,7 +87,7 @@ class DelaySchedule:
         :returns: the delay in samples
         """
         if self.fixed:
-            return self.steps
+            return self._scheduled(k)
         block, offset = divmod(k, self.BLOCK)
         while len(self._blocks) <= block:
             self._blocks.append(self._rng.integers(self.low, self.steps + 1, size=self.BLOCK))
@@ -65,7 +101,9 @@ class DelaySchedule:
         :returns: an int64 array
         """
         if self.fixed:
-            return np.full(samples, self.steps, dtype=np.int64)
+            if not self.times and self._live is None:
+                return np.full(samples, self.steps, dtype=np.int64)
+            return np.array([self._scheduled(k) for k in range(samples)], dtype=np.int64)
         if samples:
             self.delay(samples - 1)
         return np.concatenate(self._blocks)[:samples].astype(np.int64) if samples else \

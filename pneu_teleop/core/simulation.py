@@ -13,6 +13,7 @@ The ROS nodes call the same core objects in the same order, so a lockstep run of
 reproduces these trajectories bit for bit.
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,11 +27,12 @@ from pneu_teleop.core.plant import DelayLine, Plant
 from pneu_teleop.core.reference import Reference
 
 CHANNELS = ('time', 'x1_ref', 'x2_ref', 'x1', 'x2', 'command', 'applied', 'disturbance',
-            'estimate', 'delay')
+            'estimate', 'delay', 'delay_estimate', 'delay_confidence', 'delay_in_use')
 
 CHANNEL_UNITS = {
     'time': 's', 'x1_ref': 'm', 'x2_ref': 'm/s', 'x1': 'm', 'x2': 'm/s', 'command': 'Pa',
-    'applied': 'Pa', 'disturbance': 'N', 'estimate': 'N', 'delay': 'samples'}
+    'applied': 'Pa', 'disturbance': 'N', 'estimate': 'N', 'delay': 'samples',
+    'delay_estimate': 'samples', 'delay_confidence': '', 'delay_in_use': 'samples'}
 
 
 @dataclass
@@ -40,7 +42,9 @@ class Trajectories:
 
     ``command`` is u_k as issued, ``applied`` the pressure acting over sample k,
     ``disturbance`` the true force d at t_k, ``estimate`` the controller's
-    d_hat - c3 m x2 at t_k, ``delay`` the plant's D_k.
+    d_hat - c3 m x2 at t_k, ``delay`` the plant's D_k. With ``delay_adaptation`` on,
+    ``delay_estimate`` and ``delay_confidence`` are the delay estimator's at t_k and
+    ``delay_in_use`` the predictor's N for u_k (``None`` when not recorded).
     """
 
     time: np.ndarray
@@ -53,14 +57,18 @@ class Trajectories:
     disturbance: np.ndarray
     estimate: np.ndarray
     delay: np.ndarray
+    delay_estimate: np.ndarray | None = None
+    delay_confidence: np.ndarray | None = None
+    delay_in_use: np.ndarray | None = None
 
     def as_columns(self) -> dict[str, np.ndarray]:
         """
         Return the signals as an ordered dict of name -> array.
 
-        :returns: the columns, in :data:`CHANNELS` order
+        :returns: the columns, in :data:`CHANNELS` order (those recorded)
         """
-        return {name: getattr(self, name) for name in CHANNELS}
+        return {name: getattr(self, name) for name in CHANNELS
+                if getattr(self, name) is not None}
 
 
 @dataclass
@@ -70,6 +78,7 @@ class SimulationResult:
     scenario: object
     trajectories: Trajectories
     metrics: dict
+    events: tuple = ()  # delay adaptation: (sample, kind, message), in order
 
 
 def score(scenario: Scenario, trajectories: Trajectories) -> dict[str, float | bool | None]:
@@ -102,11 +111,24 @@ def reference_table(reference_config: ReferenceConfig,
     return Reference(reference_config).table(samples + reference_config.preview_steps)
 
 
-def simulate(scenario: Scenario) -> SimulationResult:
+def _record_delay(record, k, controller, events):
+    adaptation = controller.adaptation
+    if adaptation.events:
+        events.extend((k, kind, message) for kind, message in adaptation.drain_events())
+    estimator = adaptation.estimator
+    record['delay_estimate'][k] = estimator.estimate
+    record['delay_confidence'][k] = estimator.confidence
+    record['delay_in_use'][k] = controller.delay_in_use
+
+
+def simulate(scenario: Scenario, oracle: bool = False) -> SimulationResult:
     """
     Run one scenario offline.
 
     :param scenario: a :class:`~pneu_teleop.core.config.Scenario`
+    :param oracle: the benchmark's oracle: the controller's N is set to the plant's true
+        delay D_k before each sample (bumplessly, as a parameter change), instead of the
+        configured or estimated one
     :returns: a :class:`SimulationResult`
     """
     samples = scenario.reference.samples
@@ -116,27 +138,38 @@ def simulate(scenario: Scenario) -> SimulationResult:
     plant = Plant(scenario.plant)
     line = DelayLine(plant.delays.max_delay)
     period = scenario.sample_period
-    record = {name: [0.0] * samples for name in CHANNELS}
+    area = scenario.plant.piston_area
+    adapting = scenario.controller.delay_adaptation != 'off'
+    names = CHANNELS if adapting else CHANNELS[:CHANNELS.index('delay_estimate')]
+    record = {name: [0.0] * samples for name in names}
     time, x1_rec, x2_rec = record['time'], record['x1'], record['x2']
     command_rec, applied_rec = record['command'], record['applied']
     force_rec, estimate_rec, delay_rec = record['disturbance'], record['estimate'], \
         record['delay']
+    events = []
+    effort = 0.0  # A u_applied over the last sample, as the plant's state carries it
     for k in range(samples):
         x1, x2 = plant.x1, plant.x2
         window = (x1_table[k:k + preview + 1], x2_table[k:k + preview + 1],
                   x3_table[k:k + preview + 1])
         force = plant.force(k)
-        pressure = controller.compute(x1, x2, window)
-        line.put(k, pressure)
         delay = plant.delays.delay(k)
+        if oracle and delay != controller.config.delay_steps:
+            controller.configure(dataclasses.replace(controller.config, delay_steps=delay))
+        pressure = controller.compute(x1, x2, window, effort)
+        line.put(k, pressure)
         applied = line.get(k - delay)
         plant.integrate(k, applied)
+        effort = area * applied
         time[k] = k * period
         x1_rec[k], x2_rec[k] = x1, x2
         command_rec[k], applied_rec[k] = pressure, applied
         force_rec[k], estimate_rec[k], delay_rec[k] = force, controller.estimate, delay
+        if adapting:
+            _record_delay(record, k, controller, events)
     record['x1_ref'] = x1_table[:samples]
     record['x2_ref'] = x2_table[:samples]
     trajectories = Trajectories(**{name: np.asarray(values, dtype=float)
                                    for name, values in record.items()})
-    return SimulationResult(scenario, trajectories, score(scenario, trajectories))
+    return SimulationResult(scenario, trajectories, score(scenario, trajectories),
+                            tuple(events))

@@ -179,17 +179,20 @@ class Supervisor:
         self.controller.configure(config)
 
     # inputs -----------------------------------------------------------------------------
-    def on_state(self, stamp_ns: int, x1: float, x2: float) -> list[Command]:
+    def on_state(self, stamp_ns: int, x1: float, x2: float,
+                 effort: float = 0.0) -> list[Command]:
         """
         Take x(t_k) and answer it with u_k, now or once its window is here.
 
         :param stamp_ns: the state's stamp t_k (ns)
         :param x1: position (m)
         :param x2: rate (m/s)
+        :param effort: the actuator force A u_applied over the last sample (N), for the
+            delay estimator; a non-finite one counts as 0 (the estimator then holds)
         :returns: the commands to publish
         """
         out = []
-        self._take_state(out, stamp_ns, x1, x2)
+        self._take_state(out, stamp_ns, x1, x2, effort if finite(effort) else 0.0)
         return out
 
     def on_window(self, stamp_ns: int, window: Window) -> list[Command]:
@@ -278,7 +281,7 @@ class Supervisor:
         stamp = self.last_answer[0] if self.last_answer else 0
         return Command(stamp, self.safe_command(), self.controller.estimate, reason)
 
-    def _take_state(self, out, stamp, x1, x2):
+    def _take_state(self, out, stamp, x1, x2, effort):
         if not finite(x1, x2):
             self.counters['rejected_inputs'] += 1
             return
@@ -288,19 +291,19 @@ class Supervisor:
             out.append(Command(*self.last_answer, DUPLICATE))
             return
         if self.settings.lockstep:
-            self._queue(out, stamp, x1, x2)
+            self._queue(out, stamp, x1, x2, effort)
             return
-        self.pending_state = (stamp, x1, x2)
+        self.pending_state = (stamp, x1, x2, effort)
         self._try_compute(out)
 
-    def _queue(self, out, stamp, x1, x2):
+    def _queue(self, out, stamp, x1, x2, effort):
         waiting, last = self.waiting_states, self.last_answer
         newest = waiting[-1][0] if waiting else (last[0] if last is not None else None)
         if newest is not None and stamp <= newest:
             # a re-send of a state already taken: each sample is computed once
             self.counters['duplicate_states'] += 1
             return
-        waiting.append((stamp, x1, x2))
+        waiting.append((stamp, x1, x2, effort))
         self._answer_waiting(out)
 
     def _answer_waiting(self, out):
@@ -324,7 +327,7 @@ class Supervisor:
             self._try_compute(out)
 
     def _try_compute(self, out):
-        stamp, x1, x2 = self.pending_state
+        stamp, x1, x2, effort = self.pending_state
         window = self.references.get(stamp)
         if window is None:
             newest = self.references.newest()
@@ -334,7 +337,7 @@ class Supervisor:
                 window = _aligned(newest[1], stamp - newest[0], self.settings.period_ns)
                 self.counters['unpaired_references'] += 1
         self.pending_state = None
-        self._answer(out, stamp, x1, x2, window)
+        self._answer(out, stamp, x1, x2, effort, window)
 
     def _held_back(self, out, stamp, newest):
         """Outside a fault, tell whether a state without its own window is done for now."""
@@ -356,12 +359,12 @@ class Supervisor:
             return True
         return False
 
-    def _answer(self, out, stamp, x1, x2, window):
+    def _answer(self, out, stamp, x1, x2, effort, window):
         if self.fault or not self.enabled:
             command, estimate = self.safe_command(), self.controller.estimate
             reason = FAULT if self.fault else DISABLED
         else:
-            command = self.controller.compute(x1, x2, window)
+            command = self.controller.compute(x1, x2, window, effort)
             estimate, reason = self.controller.estimate, CONTROL
             if not finite(command, estimate):
                 self._latch(out, 'computed command is not finite')

@@ -16,6 +16,9 @@ TOPICS = {
     'estimate': '/controller/disturbance_estimate',
     'feedback': '/master/force_feedback',
 }
+# the controller's delay estimate (geometry_msgs/Vector3Stamped, stamp = the state's):
+# x = estimate (samples), y = confidence (0..1), z = the N in use (samples)
+DELAY_ESTIMATE = '/controller/delay_estimate'
 DIAGNOSTICS = '/diagnostics'
 PARAMETER_EVENTS = '/parameter_events'
 CLOCK = '/clock'
@@ -29,10 +32,11 @@ TOPIC_TYPES = {
     TOPICS['force']: 'geometry_msgs/msg/WrenchStamped',
     TOPICS['estimate']: 'geometry_msgs/msg/WrenchStamped',
     TOPICS['feedback']: 'geometry_msgs/msg/WrenchStamped',
+    DELAY_ESTIMATE: 'geometry_msgs/msg/Vector3Stamped',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     PARAMETER_EVENTS: 'rcl_interfaces/msg/ParameterEvent',
     CLOCK: 'rosgraph_msgs/msg/Clock',
 }
 
 # what a recorder takes by default: DESIGN 3 without /clock, plus the parameter changes
-RECORDED_TOPICS = tuple(TOPICS.values()) + (DIAGNOSTICS, PARAMETER_EVENTS)
+RECORDED_TOPICS = tuple(TOPICS.values()) + (DIAGNOSTICS, PARAMETER_EVENTS, DELAY_ESTIMATE)

@@ -196,6 +196,18 @@ class WrenchCodec(FixedCodec):
         return force.x, force.y, force.z, torque.x, torque.y, torque.z
 
 
+class Vector3Codec(FixedCodec):
+    """``geometry_msgs/Vector3Stamped``: (x, y, z); the delay estimate's topic."""
+
+    TYPE_NAME = 'geometry_msgs/msg/Vector3Stamped'
+    FIELDS = [Field('d')] * 3
+
+    @staticmethod
+    def _from_message(message):
+        vector = message.vector
+        return vector.x, vector.y, vector.z
+
+
 # one point of a window: positions, velocities, accelerations of one value, no effort,
 # then time_from_start (sec, nanosec)
 POINT = ONE_DOUBLE * 3 + [Field('I', 0), Field('i'), Field('I')]

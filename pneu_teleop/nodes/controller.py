@@ -7,20 +7,25 @@ staleness rules, the fault latch, enable and the safe command are
 decodes the raw inputs (a malformed one is dropped and counted as ``rejected_inputs``), hands
 them to it, publishes the commands it returns (each with its state's stamp), times the loop,
 logs a newly latched fault at ERROR and serves ``~/reset_fault`` (``std_srvs/Trigger``) and
-``~/enable`` (``std_srvs/SetBool``). The safe command also goes out at 200 Hz while a fault is
+``~/enable`` (``std_srvs/SetBool``). With ``delay_adaptation`` on, every computed command is
+followed by the delay estimate on ``/controller/delay_estimate`` (``Vector3Stamped``: x the
+estimate, y its confidence, z the N in use, with the state's stamp); changes of N are logged
+(INFO), mismatches and stability advisories for a new N warned (WARN, also on
+``/diagnostics``). The safe command also goes out at 200 Hz while a fault is
 latched and no state arrives, and on shutdown. No command is ever non-finite or outside
 ``[pressure_min, pressure_max]``.
 """
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from pneu_teleop.core import parameters as param_table
 from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import controller_config
 from pneu_teleop.core.supervisor import (
-    LATCHED, LOOP_REASONS, Supervisor, SupervisorSettings, WATCHDOG_PERIOD)
-from pneu_teleop.interface.topics import TOPICS
-from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+    CONTROL, LATCHED, LOOP_REASONS, Supervisor, SupervisorSettings, WATCHDOG_PERIOD)
+from pneu_teleop.interface.topics import DELAY_ESTIMATE, TOPICS
+from pneu_teleop.interface.wire import (
+    PressureCodec, StateCodec, Vector3Codec, WindowCodec, WrenchCodec)
 from pneu_teleop.nodes.lifecycle import run_nodes
 from pneu_teleop.nodes.qos import input_qos, publish_qos
 from pneu_teleop.nodes.teleop_node import TeleopNode
@@ -47,12 +52,17 @@ class ControllerNode(TeleopNode):
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.state_codec = StateCodec()
         # raw: decoded by WindowCodec, ten times faster than rclpy message objects
-        self.window_codec = WindowCodec(self.config.delay_steps + 1, self.period_ns)
+        self.window_codec = WindowCodec(max(self.config.delay_steps, self.config.delay_max)
+                                        + 1, self.period_ns)
         self.pressure_codec = PressureCodec()
         self.wrench_codec = WrenchCodec()
+        self.delay_codec = Vector3Codec()
         writers = publish_qos(self.lockstep)
         self.command_pub = self.create_publisher(FluidPressure, TOPICS['command'], writers)
         self.estimate_pub = self.create_publisher(WrenchStamped, TOPICS['estimate'], writers)
+        # always there (a recorder waits for a publisher on each of its topics); it carries
+        # messages only while delay_adaptation is on
+        self.delay_pub = self.create_publisher(Vector3Stamped, DELAY_ESTIMATE, writers)
         inputs = input_qos(self.lockstep)
         self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes, inputs,
                                  raw=True)
@@ -83,7 +93,8 @@ class ControllerNode(TeleopNode):
         decoded = self.decode(self.state_codec, data)
         if decoded is not None:
             started = self.monotonic()
-            self._send(self.supervisor.on_state(decoded[0], decoded[1], decoded[2]), started)
+            self._send(self.supervisor.on_state(decoded[0], decoded[1], decoded[2],
+                                                decoded[3]), started)
 
     def on_reference_bytes(self, data):
         """
@@ -107,6 +118,8 @@ class ControllerNode(TeleopNode):
                     f'fault latched: {self.supervisor.fault}; commanding '
                     f'{self.supervisor.settings.safe_mode} until ~/reset_fault')
             self._publish(answer.stamp, answer.command, answer.estimate)
+            if answer.reason == CONTROL:
+                self._publish_delay(answer.stamp)
             if answer.reason in LOOP_REASONS:
                 now = self.monotonic()
                 latency = self.get_clock().now().nanoseconds - answer.stamp
@@ -118,6 +131,19 @@ class ControllerNode(TeleopNode):
         self.command_pub.publish(self.pressure_codec.encode(stamp, command, 0.0))
         self.estimate_pub.publish(self.wrench_codec.encode(stamp, estimate, 0.0, 0.0, 0.0, 0.0,
                                                            0.0))
+
+    def _publish_delay(self, stamp):
+        controller = self.supervisor.controller
+        adaptation = controller.adaptation
+        if adaptation is None:
+            return
+        estimator = adaptation.estimator
+        self.delay_pub.publish(self.delay_codec.encode(
+            stamp, estimator.estimate, estimator.confidence, float(controller.delay_in_use)))
+        if adaptation.events:
+            for kind, message in adaptation.drain_events():
+                log = self.get_logger().info if kind == 'change' else self.get_logger().warning
+                log(message, throttle_duration_sec=1.0)
 
     # safety -----------------------------------------------------------------------------
     def on_reset(self, request, response):
@@ -164,8 +190,19 @@ class ControllerNode(TeleopNode):
         for name, count in self.supervisor.counters.items():
             values[name] = values.get(name, 0) + count
         values.update(self.loop.summary())
+        controller = self.supervisor.controller
         values.update(mode=self.config.mode, fault=self.supervisor.fault or 'none',
-                      enabled=self.supervisor.enabled, d_hat=self.supervisor.controller.d_hat)
+                      enabled=self.supervisor.enabled, d_hat=controller.d_hat,
+                      delay_in_use=controller.delay_in_use,
+                      delay_adaptation=self.config.delay_adaptation)
+        adaptation = controller.adaptation
+        if adaptation is not None:
+            estimator = adaptation.estimator
+            values.update(delay_estimate=estimator.estimate,
+                          delay_confidence=estimator.confidence,
+                          delay_holding=estimator.holding or 'tracking',
+                          delay_changes=adaptation.changes,
+                          delay_mismatch=adaptation.mismatch)
         return values
 
     def diagnostic_level(self):
@@ -178,6 +215,12 @@ class ControllerNode(TeleopNode):
             return DiagnosticStatus.ERROR, f'fault: {self.supervisor.fault}'
         if not self.supervisor.enabled:
             return DiagnosticStatus.OK, 'disabled: the safe pressure until ~/enable'
+        adaptation = self.supervisor.controller.adaptation
+        if adaptation is not None and adaptation.mismatch:
+            return DiagnosticStatus.WARN, (
+                f'delay estimate {adaptation.estimator.estimate:.1f} differs from N = '
+                f'{self.supervisor.controller.delay_in_use} for more than '
+                f'{self.config.delay_mismatch_time:g} s')
         return DiagnosticStatus.OK, f'{self.config.mode} running'
 
 

@@ -27,6 +27,11 @@ before the reliable data path to it is matched.
 Commands that are malformed or non-finite are dropped and counted; they never reach the
 plant.
 
+The true delay may change during a run: ``delay_schedule`` (steps or a linear drift, by sample
+time), or ``ros2 param set /plant_simulator delay_steps D``, which applies from the first
+sample not yet integrated (a sample boundary) and replaces the schedule; the current delay is
+``delay`` on ``/diagnostics``. The random delay of Figure 9 is unchanged.
+
 The actuator protects itself (real time): with no fresh command for ``command_timeout``
 (50 ms, wall clock) its command watchdog (:mod:`pneu_teleop.core.command_watchdog`)
 commands ``safe_pressure`` (0 Pa gauge = vent) for every sample without a command, which
@@ -77,7 +82,8 @@ class PlantSimulatorNode(TeleopNode):
         super().__init__(**kwargs)
         self.lockstep = self.run.lockstep
         self.plant = Plant(self.config)
-        self.line = DelayLine(max(self.config.delay_steps, 1) + LINE_SLACK)
+        # room for any delay: delay_steps is settable while running
+        self.line = DelayLine(param_table.MAX_DELAY_STEPS + LINE_SLACK)
         self.loop = LoopStats(self.period, self.run.stats_window)
         self.counters.update(missing_commands=0, unmatched_commands=0, lockstep_timeouts=0,
                              watchdog_trips=0, vented_samples=0, overridden_commands=0)
@@ -120,6 +126,11 @@ class PlantSimulatorNode(TeleopNode):
         plant.disturbance.punctured = self.plant.disturbance.punctured
         plant.disturbance.deepest = self.plant.disturbance.deepest
         plant.delays = self.plant.delays
+        if config.delay_steps != self.plant.config.delay_steps and config.delay_mode == 'fixed':
+            # from the first sample not integrated yet: a sample boundary
+            plant.delays.set_delay(self.k, config.delay_steps)
+            self.get_logger().info(f'true delay set to {config.delay_steps} samples from '
+                                   f'sample {self.k}')
         self.plant = plant
 
     def _peers_ready(self):
@@ -290,6 +301,7 @@ class PlantSimulatorNode(TeleopNode):
         values = dict(self.counters)
         values.update(self.loop.summary())
         values.update(sample=self.k, started=self.started, lockstep=self.lockstep,
+                      delay=self.plant.delays.delay(self.k),
                       command_watchdog='tripped' if self.watchdog.tripped else 'ok')
         return values
 
