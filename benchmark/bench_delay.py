@@ -62,7 +62,7 @@ def change_row(overrides, start_time=1.5, source='force'):
 
 
 def drift_row():
-    """The slow drift 15 -> 35 over 3 s: how closely the estimate and N follow it."""
+    """Measure the slow drift 15 -> 35 over 3 s: how closely the estimate and N follow it."""
     follow = run(DRIFT)
     start = round(0.5 / 1e-3)
     error = np.abs(follow.delay_estimate[start:] - follow.delay[start:])
@@ -76,7 +76,8 @@ def drift_row():
     return figures
 
 
-RANDOM = ['plant_simulator.delay_mode=random', 'plant_simulator.delay_schedule=[]', 'plant_simulator.delay_min_steps=1',
+RANDOM = ['plant_simulator.delay_mode=random', 'plant_simulator.delay_schedule=[]',
+          'plant_simulator.delay_min_steps=1',
           'plant_simulator.delay_steps=20', 'controller.delay_min=1', 'controller.delay_max=20']
 
 
@@ -100,7 +101,7 @@ HOLD = ['master_reference.trajectory=hold', 'master_reference.amplitude=0.0',
 
 
 def hold_row():
-    """A constant command (hold at 0 against the constant force): the estimate holds."""
+    """Measure a constant command (hold at 0 against the force): the estimate holds."""
     trajectories = run(HOLD)
     late = trajectories.time >= 1.0
     return {'estimate_range': (float(trajectories.delay_estimate[late].min()),
@@ -110,14 +111,18 @@ def hold_row():
             'command_change_max': float(np.max(np.abs(np.diff(trajectories.command[late]))))}
 
 
-def cost_per_sample(samples=3000, repeats=3):
-    """Return the controller's compute time per sample (us) without and with follow."""
-    base = load_scenario(SCENARIO)
+def cost_per_sample(samples=2000, repeats=5):
+    """
+    Return per-sample times (us, the best of `repeats`).
+
+    The controller without and with follow, and the estimator and follow logic alone.
+    """
     figures = {}
-    for name, overrides in (('off', OFF), ('follow, force', []),
-                            ('follow, position', ['controller.delay_source=position'])):
+    window = ([0.0] * 51, [0.0] * 51, [0.0] * 51)
+    for name, overrides in (('controller, off', OFF), ('controller, follow force', []),
+                            ('controller, follow position',
+                             ['controller.delay_source=position'])):
         config = load_scenario(SCENARIO, overrides).controller
-        window = ([0.0] * 51, [0.0] * 51, [0.0] * 51)
         best = float('inf')
         for _ in range(repeats):
             controller = Controller(config)
@@ -126,7 +131,16 @@ def cost_per_sample(samples=3000, repeats=3):
                 controller.compute(1e-3 * np.sin(k * 0.05), 0.0, window, np.sin(k * 0.07))
             best = min(best, (time.perf_counter() - started) / samples * 1e6)
         figures[name] = best
-    del base
+    config = load_scenario(SCENARIO).controller
+    best = float('inf')
+    for _ in range(repeats):
+        adaptation = Controller(config).adaptation
+        started = time.perf_counter()
+        for k in range(samples):
+            adaptation.step(k, adaptation.measurement(0.0, np.sin(k * 0.07), 0.0), 20)
+            adaptation.push_command(np.sin(k * 0.05))
+        best = min(best, (time.perf_counter() - started) / samples * 1e6)
+    figures['estimator and follow logic alone'] = best
     return figures
 
 
@@ -136,9 +150,7 @@ def main():
     parser.add_argument('--cost-only', action='store_true')
     args = parser.parse_args()
     cost = cost_per_sample()
-    print('cost per sample (us):', {k: round(v, 1) for k, v in cost.items()},
-          'estimator:', round(cost['follow, force'] - cost['off'], 1), 'us (force),',
-          round(cost['follow, position'] - cost['off'], 1), 'us (position)')
+    print('cost per sample (us):', {k: round(v, 1) for k, v in cost.items()})
     if args.cost_only:
         return
     for name, overrides in STEPS.items():

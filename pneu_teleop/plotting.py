@@ -50,11 +50,15 @@ def plot_run(trajectories, path, title='', feedback=None):
     :param title: the figure title
     :param feedback: ``None``, or (label, target, reflected) for a fifth panel: the force
         reflected to the master beside what it should be
+
+    With the delay estimate recorded (``delay_adaptation`` on) a last panel shows the delay:
+    the true one where known, the estimate and the N in use.
     """
     plt = _pyplot()
     t = trajectories.time
-    panels = 4 if feedback is None else 5
-    fig, axes = plt.subplots(panels, 1, figsize=(8, 9 if panels == 4 else 11), sharex=True)
+    delay_panel = trajectories.delay_estimate is not None
+    panels = 4 + (feedback is not None) + delay_panel
+    fig, axes = plt.subplots(panels, 1, figsize=(8, 2.2 * panels + 0.5), sharex=True)
     axes[0].plot(t, trajectories.x1_ref * 1e3, label='reference x1D', **REFERENCE_STYLE)
     axes[0].plot(t, trajectories.x1 * 1e3, label='position x1', **STYLES[0])
     axes[0].set_ylabel('position (mm)')
@@ -71,12 +75,23 @@ def plot_run(trajectories, path, title='', feedback=None):
         axes[4].plot(t, target, label=label, **REFERENCE_STYLE)
         axes[4].plot(t, reflected, label='reflected to the master', **STYLES[0])
         axes[4].set_ylabel('feedback (N)')
+    if delay_panel:
+        _delay_panel(axes[-1], trajectories)
     axes[-1].set_xlabel('time (s)')
     for axis in axes:
         axis.grid(True, alpha=0.3)
         if axis.get_legend_handles_labels()[0]:
             axis.legend(loc='best', fontsize=8)
     _save(plt, fig, path, title)
+
+
+def _delay_panel(axis, trajectories):
+    t = trajectories.time
+    if np.any(np.isfinite(trajectories.delay)):
+        axis.plot(t, trajectories.delay, label='true delay D', **REFERENCE_STYLE)
+    axis.plot(t, trajectories.delay_estimate, label='estimate', **STYLES[0])
+    axis.plot(t, trajectories.delay_in_use, label='N in use', **STYLES[2])
+    axis.set_ylabel('delay (samples)')
 
 
 def plot_comparison(panels, path, title=''):

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pneu_teleop.core.metrics import compute_metrics
+from pneu_teleop.core.plant import DelaySchedule
 from pneu_teleop.core.simulation import Trajectories
 from pneu_teleop.interface.stamps import to_ns
 
@@ -26,6 +27,7 @@ class RunSamples:
     forces: dict = field(default_factory=dict)       # stamp -> measured force
     feedback: dict = field(default_factory=dict)     # stamp -> reflected force
     references: list = field(default_factory=list)   # [(stamp, [x1D per point])]
+    delays: dict = field(default_factory=dict)       # stamp -> (estimate, confidence, N)
 
 
 @dataclass
@@ -57,6 +59,11 @@ class GraphRun:
     metrics_source: str = ''
     recorded_messages: int = 0
     bag_report: dict = None
+    # delay adaptation on: per sample, NaN where absent (None when nothing was published)
+    delay_estimate: np.ndarray = None
+    delay_confidence: np.ndarray = None
+    delay_in_use: np.ndarray = None
+    true_delay: np.ndarray = None  # the plant's D_k from the scenario (schedule or seed)
 
     def trajectories(self):
         """
@@ -71,7 +78,12 @@ class GraphRun:
         return Trajectories(time=self.time, x1_ref=self.x1_ref,
                             x2_ref=np.full_like(self.x1, np.nan), x1=self.x1, x2=self.x2,
                             command=self.command, applied=applied, disturbance=self.force,
-                            estimate=self.estimate, delay=np.full_like(self.x1, np.nan))
+                            estimate=self.estimate,
+                            delay=self.true_delay if self.true_delay is not None
+                            else np.full_like(self.x1, np.nan),
+                            delay_estimate=self.delay_estimate,
+                            delay_confidence=self.delay_confidence,
+                            delay_in_use=self.delay_in_use)
 
 
 def sample_stamps(scenario, samples, lockstep, duration=None):
@@ -136,8 +148,25 @@ def assemble(scenario, samples, lockstep, duration=None):
     metrics = compute_metrics(time_axis[keep], x1_ref[keep], x1[keep], reference.start_time,
                               reference.trajectory, reference.amplitude,
                               reference.sample_period)
-    return GraphRun(time_axis, x1_ref, x1, x2, command, estimate, metrics, {}, missing,
-                    applied=applied, force=force, feedback=feedback, stamps=stamps)
+    run = GraphRun(time_axis, x1_ref, x1, x2, command, estimate, metrics, {}, missing,
+                   applied=applied, force=force, feedback=feedback, stamps=stamps)
+    if samples.delays:
+        _delay_columns(run, scenario, samples, stamps, period_ns)
+    return run
+
+
+def _delay_columns(run, scenario, samples, stamps, period_ns):
+    """Fill the delay estimate's columns, and the true delay the scenario prescribes."""
+    blank = (np.nan, np.nan, np.nan)
+    values = np.array([samples.delays.get(s, blank) for s in stamps], dtype=float)
+    values = values.reshape(len(stamps), 3)
+    run.delay_estimate, run.delay_confidence, run.delay_in_use = values.T.copy()
+    # the plant's sample k is stamped first state + k T (sim time k T in lockstep); a live
+    # `ros2 param set` of its delay is in the bag's parameter events, not in this column
+    first = min(samples.states) if samples.states else 0
+    index = [(s - first + period_ns // 2) // period_ns for s in stamps]
+    schedule = DelaySchedule(scenario.plant).sequence(max(index, default=-1) + 1)
+    run.true_delay = np.array([schedule[k] if k >= 0 else np.nan for k in index], dtype=float)
 
 
 def reference_at(references, stamps, period_ns):

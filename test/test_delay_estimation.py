@@ -138,8 +138,8 @@ def test_batch_form_equals_scalar_form_bit_for_bit():
     lags = (8, 19, 33)
     batch = DelayEstimator(2, 40, 80, 20, np.array([1e-3, 1e-3, 5.0]),
                            np.array([0.5, 0.9, 0.5]), scenarios=3)
-    scalars = [DelayEstimator(2, 40, 80, 20, e, c) for e, c in ((1e-3, 0.5), (1e-3, 0.9),
-                                                                 (5.0, 0.5))]
+    settings = ((1e-3, 0.5), (1e-3, 0.9), (5.0, 0.5))
+    scalars = [DelayEstimator(2, 40, 80, 20, e, c) for e, c in settings]
     for k in range(900):
         z = np.array([commands[k - 1 - lag, i] if k - 1 - lag >= 0 else 0.0
                       for i, lag in enumerate(lags)])

@@ -342,3 +342,37 @@ def test_killed_controller_leaves_the_actuator_vented_by_its_own_watchdog(tmp_pa
         assert graph.observer.diagnostics['plant_simulator']['watchdog_trips'] >= 1
     finally:
         graph.close()
+
+
+def test_lockstep_with_delay_adaptation_equals_offline_and_the_bag_plots_it(tmp_path):
+    # follow on the 20 -> 40 step: N changes once, inside the loop; every command, and the
+    # recorded delay estimate, confidence and N equal simulate's to the last bit
+    from pneu_teleop.bag.analysis import analyze
+    from pneu_teleop.plotting import plot_bag
+    scenario = load_scenario(ROOT / 'config' / 'delay_step.yaml')
+    offline = simulate(scenario).trajectories
+    bag = tmp_path / 'delay'
+    run = run_graph(scenario, lockstep=True, log_dir=tmp_path / 'logs', record=bag)
+    assert all(code == 0 for code in run.exit_codes.values()), run.exit_codes
+    scored, _, _ = analyze(bag)
+    for name in ('x1', 'command', 'estimate', 'delay_estimate', 'delay_confidence',
+                 'delay_in_use'):
+        assert np.array_equal(getattr(scored, name), getattr(offline, name)), name
+    assert np.array_equal(scored.true_delay, offline.delay)
+    assert set(offline.delay_in_use) == {20.0, 40.0}
+    plot_bag(scored, scenario, tmp_path / 'delay.png')
+    assert (tmp_path / 'delay.png').stat().st_size > 0
+    assert no_leftovers()
+
+
+def test_real_time_follow_keeps_n_in_range(tmp_path):
+    # real time under load: commands may miss their sample (the plant holds the last one),
+    # so the estimate is judged on its guarantees: N stays in [delay_min, delay_max], the
+    # loop stays stable, and the controller reports the estimator on /diagnostics
+    scenario = load_scenario(ROOT / 'config' / 'delay_step.yaml')
+    run = run_graph(scenario, composed=True, log_dir=tmp_path, extra_parameters=REALTIME)
+    assert run.metrics['stable'] is True
+    controller = run.timing['controller']
+    assert 5 <= controller['delay_in_use'] <= 50
+    assert {'delay_estimate', 'delay_confidence', 'delay_changes'} <= set(controller)
+    assert no_leftovers()

@@ -512,3 +512,40 @@ def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
     finally:
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=20) == 0
+
+
+def test_plant_delay_is_settable_live_at_a_sample_boundary(context):
+    node = PlantSimulatorNode(context=context, parameter_overrides=overrides(
+        delay_steps=20, lockstep=True))
+    try:
+        node.k = 7  # sample 7 is the first not integrated yet
+        assert node.set_parameters([Parameter('delay_steps', value=35)])[0].successful
+        delays = node.plant.delays
+        assert [delays.delay(k) for k in (6, 7, 8)] == [20, 35, 35]
+        assert node.diagnostic_values()['delay'] == 35
+    finally:
+        node.destroy_node()
+
+
+def test_controller_estimates_the_delay_from_the_effort(context):
+    # a white command history is not what the law makes, so feed effort = u_{k-1-D} of the
+    # controller's own commands: the estimator must find D = 12 (its window is 100 samples)
+    node = ControllerNode(context=context, parameter_overrides=overrides(
+        mode='baseline', delay_steps=20, delay_adaptation='monitor', delay_min=5,
+        delay_max=30, delay_mismatch_time=0.1, known_disturbance=0.0))
+    commands = []
+    try:
+        rng = __import__('numpy').random.default_rng(4)
+        for k in range(400):
+            effort = commands[k - 13] if k >= 13 else 0.0
+            message = state(k, x1=float(rng.normal()) * 1e-3)
+            message.effort = [effort]
+            feed(node, reference(k, points=1), message)
+            commands.append(node.supervisor.last_answer[1])
+        values = node.diagnostic_values()
+        assert abs(values['delay_estimate'] - 12.0) <= 0.5
+        assert values['delay_in_use'] == 20 and values['delay_holding'] == 'tracking'
+        level, message = node.diagnostic_level()
+        assert 'differs from N = 20' in message  # monitor: mismatch for longer than 0.1 s
+    finally:
+        node.destroy_node()

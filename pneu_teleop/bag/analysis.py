@@ -26,8 +26,10 @@ from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core.config import load_scenario, parse_parameter_text
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.interface.stamps import to_ns
-from pneu_teleop.interface.topics import DIAGNOSTICS, PARAMETER_EVENTS, TOPICS
-from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.interface.topics import (
+    DELAY_ESTIMATE, DIAGNOSTICS, PARAMETER_EVENTS, TOPICS)
+from pneu_teleop.interface.wire import (
+    PressureCodec, StateCodec, Vector3Codec, WindowCodec, WrenchCodec)
 from pneu_teleop.runs import assemble, RunSamples, take_diagnostics
 
 # topics published once per sample by a single node: the sequence and stamp-grid checks
@@ -81,6 +83,7 @@ def read_run(path):
     run = BagRun(bag, scenario, mode, samples)
     state, pressure, wrench = StateCodec(), PressureCodec(), WrenchCodec()
     window = WindowCodec(1, period_ns)
+    delay = Vector3Codec()
     names = {topic: key for key, topic in TOPICS.items()}
     targets = {'command': samples.commands, 'estimate': samples.estimates,
                'force': samples.forces, 'feedback': samples.feedback}
@@ -91,6 +94,8 @@ def read_run(path):
                 run.parameter_changes.extend(_parameter_changes(record))
             elif record.topic == DIAGNOSTICS:
                 _diagnostics(record, run.diagnostics)
+            elif record.topic == DELAY_ESTIMATE:
+                _delay(record, delay, run)
             continue
         if key == 'state':
             decoded = state.decode(record.data)
@@ -110,6 +115,14 @@ def read_run(path):
             continue
         run.receipts.setdefault(key, []).append((decoded[0], record.log_time, record.sequence))
     return run
+
+
+def _delay(record, codec, run):
+    decoded = codec.decode(record.data)
+    if decoded is None:
+        run.rejected[record.topic] = run.rejected.get(record.topic, 0) + 1
+        return
+    run.samples.delays.setdefault(decoded[0], decoded[1:])
 
 
 # rcl_interfaces/msg/ParameterType -> the field of ParameterValue that holds the value

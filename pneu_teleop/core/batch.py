@@ -5,9 +5,9 @@ Scenarios are grouped by what fixes the shape of the computation (sample period,
 run length, preview, controller mode, nominal N, predictor inputs, number of tissue layers,
 square wave on or off); within a group every per-scenario number (gains, masses,
 disturbance terms, delays, seeds) is an array element. Scenarios with ``delay_adaptation``
-on, whose N moves during the run, are simulated one by one with the scalar loop. The control laws are the very
-functions the scalar controller calls (:mod:`pneu_teleop.core.control_laws`), and the plant
-and disturbance are element-wise twins of the scalar ones, with the operations in the same
+on, whose N moves during the run, are simulated one by one with the scalar loop. The control
+laws are the very functions the scalar controller calls
+(:mod:`pneu_teleop.core.control_laws`), and the plant and disturbance are element-wise twins of the scalar ones, with the operations in the same
 order, so each scenario's trajectories equal :func:`~pneu_teleop.core.simulation.simulate`
 to the last bit (the test suite checks this).
 """

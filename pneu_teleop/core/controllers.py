@@ -15,6 +15,11 @@ A change of mode or of any parameter is bumpless: the command history and d_hat 
 and the difference between the old and the new law's command at the switching sample is
 added to the new law's output and decays with the time constant ``mode_switch_blend``
 (0 switches hard). A parameter change never resets the estimator.
+
+With ``delay_adaptation`` on (:mod:`pneu_teleop.core.delay_adaptation`), ``compute`` also
+takes the state's effort; the delay estimator is updated first, and in ``follow`` a new N
+goes through the same bumpless switch before u_k is computed. A later ``configure`` that
+leaves ``delay_steps`` as it was keeps the N that follow found.
 """
 
 import dataclasses

@@ -43,7 +43,10 @@ relative to the second-best residual, in [0, 1]; 1 = the best lag explains the w
 better than any other, 0 = no preference. The floor keeps two fits that are both exact to
 rounding (J = 0 and 1e-15, a periodic command) ambiguous rather than certain. (The plain
 gap ``rho_1^2 - rho_2^2`` was tried: on the closed loop's smooth commands far lags also
-correlate well, and the gap of a right estimate, 0.01-0.1, overlapped a wrong one's.) No excitation: when the centred variance of the command differences over the
+correlate well; a right estimate's gap was 0.01-0.1, and with the random delay a wrong
+one's reached 0.07, so no fixed threshold separates them.)
+
+No excitation: when the centred variance of the command differences over the
 window is below ``delay_excitation``^2 (constant or saturated commands, a pure ramp), or
 the measurement does not vary, or the confidence is below ``delay_min_confidence``, the
 estimate holds its last value and :attr:`DelayEstimator.holding` says why. It never jumps
