@@ -141,9 +141,12 @@ class ControllerNode(TeleopNode):
         self.delay_pub.publish(self.delay_codec.encode(
             stamp, estimator.estimate, estimator.confidence, float(controller.delay_in_use)))
         if adaptation.events:
+            # one call site per severity: rclpy refuses a severity change at one site
             for kind, message in adaptation.drain_events():
-                log = self.get_logger().info if kind == 'change' else self.get_logger().warning
-                log(message, throttle_duration_sec=1.0)
+                if kind == 'change':
+                    self.get_logger().info(message, throttle_duration_sec=1.0)
+                else:
+                    self.get_logger().warning(message, throttle_duration_sec=1.0)
 
     # safety -----------------------------------------------------------------------------
     def on_reset(self, request, response):
