@@ -74,6 +74,10 @@ def test_sequence_gaps_count_missing_numbers_and_restarts_start_a_series():
     assert checks.sequence_gaps([1, 2, 3, 4]) == 0
     assert checks.sequence_gaps([1, 2, 5, 6, 8]) == 3
     assert checks.sequence_gaps([1, 2, 3, 1, 2]) == 0  # a restarted publisher
+    # an injector's series (1, 2, 3) interleaved with the node's (500...): each continues its
+    # own, and the node's one lost message (503) is the only gap
+    assert checks.sequence_gaps([500, 1, 501, 2, 502, 3, 504, 505]) == 1
+    assert checks.sequence_gaps([7, 7, 8]) == 0  # the same number from two publishers
     verdict = checks.no_gaps({'/a': [1, 2, 3], '/b': [4, 6]})
     assert not verdict.passed and verdict.figure == '/b 1'
     assert checks.no_gaps({'/a': [1, 2, 3]}).figure == '0 lost of 3 on 1 topics'

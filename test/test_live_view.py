@@ -434,11 +434,13 @@ def test_a_slow_client_does_not_reach_the_loop_and_its_backlog_is_bounded(graph)
         rss_stalled = _rss_kb(view.pid)
         view_cpu = (cpu_seconds(view.pid) - cpu_before) / (time.monotonic() - stalled_at)
         resumed_ns = time.time_ns()
+        resumed = time.monotonic()
         client.reading.set()
         state = ids['/slave/joint_states']
         fresh = wait_until(lambda: [m for m in client.received(state) if m[0] > resumed_ns],
                            15, 'fresh messages after the stall')
-        backlog = len([m for m in client.received(state) if m[2] > time.monotonic() - 60
+        # what the stall left queued: received after the resume, stamped before it
+        backlog = len([m for m in client.received(state) if m[2] >= resumed
                        and m[0] < resumed_ns])
     finally:
         client.close()
@@ -451,4 +453,7 @@ def test_a_slow_client_does_not_reach_the_loop_and_its_backlog_is_bounded(graph)
           f'CPU {100 * view_cpu:.1f} %; {len(fresh)} fresh state messages after resuming')
     assert all(p.poll() is None for p in graph['processes'].values())  # live_view too
     assert rss_stalled - rss_before < 64 * 1024  # the SDK's queue is bounded (256 messages)
-    assert backlog <= 5000  # bounded: the SDK's 256 plus what the sockets buffer
+    # bounded: the SDK's queue (message_backlog) and the sockets' buffers, not the stall's
+    # whole production (the state at 1 kHz for the stall): most of that was dropped
+    published = 1000.0 * (resumed - stalled_at)
+    assert backlog < published / 2, f'{backlog} queued of {published:.0f} published'

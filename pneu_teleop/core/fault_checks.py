@@ -21,6 +21,7 @@ returns a :class:`Verdict`: a pass or fail and the measured figure, as the campa
 prints them.
 """
 
+import bisect
 import math
 from typing import NamedTuple, Sequence
 
@@ -162,19 +163,25 @@ def no_self_resume(commands: Sequence[Command], fault_ns: int, safe: float,
 
 def sequence_gaps(sequences: Sequence[int]) -> int:
     """
-    Count the messages missing from one publisher's sequence numbers.
+    Count the messages missing from the publishers' sequence numbers on one topic.
 
-    A number lower than or equal to the previous one starts a new series (a restarted
-    publisher, or a second publisher's numbers after a recorder matched late).
+    Several publishers may interleave on a topic (an injector beside the node, a restarted
+    node). Each number continues the series whose last number is the largest below it; a
+    number with no such series (a restart from 1, a second publisher) starts a new one.
+    Gaps are counted inside each series.
 
     :param sequences: the sequence numbers in receive order
     :returns: how many numbers are missing inside the series
     """
-    missing, previous = 0, None
+    tails = []  # the last number of each series, sorted
+    missing = 0
     for sequence in sequences:
-        if previous is not None and sequence > previous:
-            missing += sequence - previous - 1
-        previous = sequence
+        below = bisect.bisect_left(tails, sequence) - 1
+        repeated = below + 1 < len(tails) and tails[below + 1] == sequence
+        if below >= 0 and not repeated:
+            missing += sequence - tails[below] - 1
+            del tails[below]
+        bisect.insort(tails, sequence)
     return missing
 
 

@@ -102,9 +102,11 @@ def _reset_and_track(graph, verdicts):
     # a few seconds to deliver to the woken reader again)
     deadline = time.monotonic() + 10.0
     tries = 1
+    reset_at = time.time_ns()  # the no-resume window ends where the operator acts
     answer = graph.reset_fault()
     while not answer.success and time.monotonic() < deadline:
         graph.settle(0.5)
+        reset_at = time.time_ns()
         answer, tries = graph.reset_fault(), tries + 1
     enabled = graph.enable(True)
     since = time.monotonic()
@@ -117,7 +119,7 @@ def _reset_and_track(graph, verdicts):
     verdicts.append(Verdict('tracking again after reset_fault + enable',
                             answer.success and enabled.success and tracked,
                             f'reset: {answer.message} (try {tries}); tracking: {tracked}'))
-    return time.time_ns()
+    return reset_at
 
 
 def kill(case, victim):

@@ -235,7 +235,10 @@ def publish(rate, duration, out, seed=0):
             now = time.time_ns()
             data = render(recipe, now, newest[0] if newest[0] is not None else now)
             publishers[recipe['topic']].publish(data)
+            # Fast DDS pads a serialized payload to a multiple of 4 bytes on the way: the
+            # recorder stores the padded bytes
             digests.add(hashlib.sha1(data).hexdigest())
+            digests.add(hashlib.sha1(bytes(data) + bytes(-len(data) % 4)).hexdigest())
             key = f"{recipe['topic']}/{recipe['category']}"
             counts[key] = counts.get(key, 0) + 1
             sent += 1
