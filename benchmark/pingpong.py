@@ -28,16 +28,26 @@ from rclpy.task import Future
 from sensor_msgs.msg import FluidPressure, JointState
 
 
-def main():
-    """Run one side of the ping-pong."""
+def bench_node(prefix):
+    """
+    Start a benchmark process's node from ``sys.argv`` (``ROLE [--priority P]``).
+
+    :param prefix: the node's name before the role
+    :returns: (role, node, a Future that SIGINT completes, the loop statistics)
+    """
     role = sys.argv[1]
     priority = int(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[2] == '--priority' else 0
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = Future()
     signal.signal(signal.SIGINT, lambda signum, frame: stop.set_result(True))
-    node = rclpy.create_node(f'bench_{role}')
+    node = rclpy.create_node(f'{prefix}{role}')
     apply_realtime_priority(priority, node.get_logger())
-    stats = LoopStats(0.001, window=10 ** 6)
+    return role, node, stop, LoopStats(0.001, window=10 ** 6)
+
+
+def main():
+    """Run one side of the ping-pong."""
+    role, node, stop, stats = bench_node('bench_')
     if role == 'ping':
         publisher = node.create_publisher(JointState, '/bench/ping', PUBLISH_QOS)
         message = JointState(name=['insertion'], position=[0.0], velocity=[0.0])

@@ -20,25 +20,22 @@ Usage: python benchmark/six_topics.py floor|view [--priority P]
 import json
 import os
 import pathlib
-import signal
 import sys
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from pingpong import bench_node  # noqa: E402 (this script's folder)
 from pneu_teleop.core.loop_stats import LoopStats  # noqa: E402
 from pneu_teleop.core.sample_grid import due_sample  # noqa: E402
 from pneu_teleop.interface.topics import TOPICS  # noqa: E402
 from pneu_teleop.interface.wire import (  # noqa: E402
     PressureCodec, StateCodec, WindowCodec, WrenchCodec)
-from pneu_teleop.nodes.lifecycle import apply_realtime_priority  # noqa: E402
 from pneu_teleop.nodes.qos import CONTROL_QOS, PUBLISH_QOS, RECORD_QOS  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from rclpy.task import Future  # noqa: E402
 from sensor_msgs.msg import FluidPressure, JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
@@ -126,14 +123,7 @@ class View:
 
 def main():
     """Run the floor or the view until SIGINT; print its figures."""
-    role = sys.argv[1]
-    priority = int(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[2] == '--priority' else 0
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop = Future()
-    signal.signal(signal.SIGINT, lambda signum, frame: stop.set_result(True))
-    node = rclpy.create_node(f'bench_six_topics_{role}')
-    apply_realtime_priority(priority, node.get_logger())
-    stats = LoopStats(0.001, window=10 ** 6)
+    role, node, stop, stats = bench_node('bench_six_topics_')
     view = None
     if role == 'floor':
         floor(node, stats)
