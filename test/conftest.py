@@ -11,8 +11,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 # One DDS domain per test run (derived from the process id), loopback only, so parallel or
-# leftover processes never cross-talk. Child processes inherit these.
-os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+# leftover processes never cross-talk. Child processes inherit these. Tests add up to 43 for
+# domains of their own; Fast DDS ends the process (exit 1, no traceback) above 232, and above
+# 101 its ports reach Linux's ephemeral range, so the base stays in 1..50.
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 50))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
 
