@@ -66,17 +66,8 @@ def test_stalled_master_latches_does_not_resume_and_resets_clean(case):
 @pytest.mark.domain_offset(2)
 def test_malformed_input_for_ten_seconds_is_counted_and_never_used(case):
     verdicts = cases.fuzz(case, 10.0)
-    # Every guarantee of safety is asserted: nothing injected used, every command finite and
-    # in limits, no crash, nothing lost. The count of rejections is not: an injected stamp a
-    # little ahead of time passes the stamp gate and then makes the genuine inputs behind it
-    # rejected as out of order (counted, never used) until their stamps catch up; a fresh
-    # clone's run counted 2671 rejections for 1577 messages sent. Open, in the README's
-    # fault campaign section; `make reliability` still judges the count (a fresh-clone run
-    # also saw master_reference count 0 of 364 sent: open, not yet explained).
-    assert not _failed(verdicts, allowed=('controller: rejected and counted',
-                                          'plant_simulator: rejected and counted',
-                                          'force_reflector: rejected and counted',
-                                          'master_reference: rejected and counted')), verdicts
+    # every verdict, the count of rejections at each node included (0 < counted <= sent)
+    assert not _failed(verdicts), verdicts
 
 
 @pytest.mark.domain_offset(3)

@@ -12,8 +12,9 @@ Malformed input, judged where it lands: the stamp rule, the magnitude rule, each
 import math
 
 from hypothesis import given, HealthCheck, settings
-from pneu_teleop.core.sample_grid import MAX_MAGNITUDE, physical, StampGate
-from pneu_teleop.faults.fuzz import draw_recipes, PAIRS, recipe_strategy, render
+from pneu_teleop.core.sample_grid import MAX_MAGNITUDE, physical, StampGate, window_due
+from pneu_teleop.faults.fuzz import (draw_recipes, MIN_PAYLOAD, ODD, PAIRS, recipe_strategy,
+                                     render, Renderer, restamp)
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 import pytest
 
@@ -51,6 +52,21 @@ def test_stamp_gate_refuses_going_back_and_running_ahead_of_time():
     assert gate.admit(BASE_NS + 4 * 10 ** 9 + T_NS) == ''
     lenient = StampGate(clock, strict=False)
     assert lenient.admit(5) == '' and lenient.admit(5) == '' and lenient.admit(4) != ''
+
+
+def test_a_master_tick_publishes_each_window_once_and_counts_the_skipped():
+    # T = 1 ms; a tick at elapsed e serves k = floor((e + T/4) / T) and publishes window k + 1
+    assert window_due(0, T_NS, 0) == (1, 0)            # the first tick after window 0
+    assert window_due(1_000_000, T_NS, 1) == (2, 0)    # on time
+    # 0.26 T before sample 2 a tick still serves sample 1, whose window (2) is out
+    assert window_due(1_740_000, T_NS, 2) == (None, 0)
+    # sample 2's tick, 0.8 T late, finds sample 3 due: window 4, and window 3 is skipped;
+    # sample 3's own tick, on time, finds window 4 out already
+    assert window_due(2_800_000, T_NS, 2) == (4, 1)
+    assert window_due(3_000_000, T_NS, 4) == (None, 0)
+    assert window_due(4_000_000, T_NS, 4) == (5, 0)
+    assert window_due(9_000_000, T_NS, 5) == (10, 4)   # a 5 ms stall: windows 6..9 skipped
+    assert window_due(0, T_NS, -1) == (1, 0)           # nothing published yet: nothing skipped
 
 
 @pytest.fixture(scope='module')
@@ -127,6 +143,14 @@ def test_the_campaign_draws_every_category_alike():
     assert sorted((r['topic'], r['category']) for r in recipes) == sorted(PAIRS * 3)
 
 
+def test_no_message_of_the_campaign_is_empty():
+    # an empty payload stops the fuzzer's DDS writer for good: its later messages never arrive
+    recipes = draw_recipes(40)
+    assert any(not r['data'] for r in recipes if r['category'] == 'random_bytes')
+    assert any(r['cut'] < 0.01 for r in recipes if r['category'] == 'truncated')
+    assert min(len(render(r, BASE_NS, BASE_NS)) for r in recipes) == MIN_PAYLOAD
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('pair', PAIRS, ids='/'.join)
 def test_every_malformed_message_is_counted_once_and_never_used(running_nodes, pair):
@@ -156,3 +180,19 @@ def _feed_one(running_nodes, recipe):
     assert _rejections(nodes, name) == before + 1, recipe['category']
     assert _held(nodes) == held, recipe['category']
     assert published == [], recipe['category']
+
+
+@pytest.mark.parametrize('category', ODD)
+def test_a_restamped_message_is_the_message_rendered_at_that_stamp(category):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+    topic = 'reference' if category in ('no_points', 'too_many_points') else 'state'
+    kind = JointTrajectory if topic == 'reference' else JointState
+    recipe = next(r for r in draw_recipes(1) if r['category'] == category and r['topic'] == topic)
+    stamp = BASE_NS + 123_456_789
+    # compared decoded: rclpy leaves the CDR alignment padding of long messages uninitialized
+    expected = deserialize_message(render(recipe, BASE_NS, stamp), kind)
+    assert expected.header.stamp.nanosec == 123_456_789
+    assert deserialize_message(restamp(render(recipe, 0, 0), stamp), kind) == expected
+    assert deserialize_message(Renderer()(0, recipe, BASE_NS, stamp), kind) == expected

@@ -98,3 +98,13 @@ def test_window_layouts_are_derived_and_few_are_kept():
     too_long = WindowCodec(1, T_NS).decode(WindowCodec(wire.MAX_WINDOW_POINTS + 1, T_NS).encode(
         0, *[[0.0] * (wire.MAX_WINDOW_POINTS + 1)] * 3))
     assert too_long is None  # more points than any window has: not a window, on either path
+    # the largest window, with one effort per point and 1 KiB of names, is read on the slow
+    # path; one byte more is refused unread: 104 + 1000 * 56 + 1001 * 16 + 1024 bytes
+    assert wire.MAX_WINDOW_BYTES == 104 + 1000 * 56 + 1001 * 16 + 1024
+    largest = WindowCodec(wire.MAX_WINDOW_POINTS, T_NS)
+    assert largest.decode(largest.encode(0, *[[0.0] * wire.MAX_WINDOW_POINTS] * 3)) is not None
+    padded = largest.encode(0, *[[0.0] * wire.MAX_WINDOW_POINTS] * 3)
+    assert WindowCodec(1, T_NS).decode(padded + bytes(wire.MAX_WINDOW_BYTES - len(padded))) \
+        is not None
+    assert WindowCodec(1, T_NS).decode(padded + bytes(wire.MAX_WINDOW_BYTES - len(padded) + 1)) \
+        is None

@@ -96,6 +96,27 @@ def due_sample(elapsed_ns: int, period_ns: int) -> int:
     return (elapsed_ns + period_ns // 4) // period_ns
 
 
+def window_due(elapsed_ns: int, period_ns: int, published_up_to: int) -> tuple:
+    """
+    Return the window a real-time master tick publishes, and the windows it skipped.
+
+    A tick serving sample k publishes the window of k + 1 (one sample ahead). Two ticks may
+    serve the same sample (one late, the next on time): the second publishes nothing, for a
+    window sent twice under one stamp is a duplicate the controller must refuse. A tick
+    that finds several samples due publishes only the newest window; the ones between are
+    skipped.
+
+    :param elapsed_ns: steady time since sample 0 (ns)
+    :param period_ns: T (ns)
+    :param published_up_to: the newest window published (-1: none yet)
+    :returns: (the window's sample, or ``None`` when it is already out; windows skipped)
+    """
+    window = due_sample(elapsed_ns, period_ns) + 1
+    if window <= published_up_to:
+        return None, 0
+    return window, max(0, window - published_up_to - 1) if published_up_to >= 0 else 0
+
+
 def sample_index(nanoseconds: int, period_ns: int) -> int:
     """
     Return the sample index of a stamp on the sample grid.

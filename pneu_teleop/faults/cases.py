@@ -255,6 +255,9 @@ def _fresh(graph, node, since):
     return graph.diagnostics_seen.get(node, 0.0) > since + 1.0
 
 
+FUZZER_PRIORITY_BELOW = 10
+
+
 def fuzz(case, seconds, rate=2000.0):
     """Publish hypothesis-drawn malformed messages at ``rate`` to every subscribed topic."""
     graph = case.graph()
@@ -263,8 +266,10 @@ def fuzz(case, seconds, rate=2000.0):
     before = _rejection_counts(graph)
     fault_before = graph.diagnostic('controller', 'faults')
     out = case.work / 'fuzz.json'
+    # below the nodes, above everything else: the graph keeps the cores busy
+    priority = max(0, case.extra.get('realtime_priority', 0) - FUZZER_PRIORITY_BELOW)
     command = [sys.executable, '-m', 'pneu_teleop.faults.fuzz', '--rate', str(rate),
-               '--duration', str(seconds), '--out', str(out)]
+               '--duration', str(seconds), '--out', str(out), '--priority', str(priority)]
     with open(case.work / 'fuzz.log', 'w', encoding='utf-8') as log:
         fuzzer = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=graph.env)
     try:

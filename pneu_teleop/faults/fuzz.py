@@ -26,7 +26,9 @@ import argparse
 import hashlib
 import json
 import math
+import os
 import random
+import struct
 import sys
 import time
 
@@ -35,6 +37,10 @@ from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
 
 T_NS = 1_000_000
+# The shortest message sent is one byte: a Fast DDS writer that publishes an empty payload
+# delivers none of its later samples (seen here: a fresh publisher on the topic still
+# delivers), so every message after it would be counted as sent and never arrive.
+MIN_PAYLOAD = 1
 POINTS = 21
 # the topics some node subscribes to (controller, plant, reflector, master)
 FUZZED = {'state': TOPICS['state'], 'reference': TOPICS['reference'],
@@ -106,7 +112,7 @@ def render(recipe, now_ns, newest_ns):
     """
     topic, category = recipe['topic'], recipe['category']
     if category == 'random_bytes':
-        return bytes(recipe['data'])
+        return bytes(recipe['data']) or bytes(MIN_PAYLOAD)
     large = recipe['large'] * recipe['sign']
     stamp = {'far_past': now_ns - round(recipe['away_s'] * 1e9),
              'far_future': now_ns + round(recipe['away_s'] * 1e9),
@@ -122,7 +128,7 @@ def render(recipe, now_ns, newest_ns):
         values = _with_used(topic, values, used)
     data = _encode(topic, stamp, values)
     if category == 'truncated':
-        return data[:int(len(data) * recipe['cut'])]
+        return data[:max(MIN_PAYLOAD, int(len(data) * recipe['cut']))]
     return data
 
 
@@ -190,9 +196,56 @@ def _odd_message(topic, category, stamp, large):
     return serialize_message(message)
 
 
+MATCH_TIMEOUT_S = 20.0
+SPIN_EVERY_S = 0.005
+ODD = ARRAYS + ('no_points', 'too_many_points')
+
+
+def restamp(data, stamp_ns):
+    """
+    Return a little-endian CDR message with another header stamp.
+
+    Every fuzzed type starts with a ``std_msgs/Header``, whose ``builtin_interfaces/Time``
+    follows the 4-byte encapsulation header: ``int32 sec``, ``uint32 nanosec``.
+
+    :param data: the serialized message
+    :param stamp_ns: the new stamp (ns)
+    :returns: the bytes with the stamp replaced
+    """
+    sec, nanosec = divmod(stamp_ns, 10 ** 9)
+    return bytes(data[:4]) + struct.pack('<iI', sec, nanosec) + bytes(data[12:])
+
+
+class Renderer:
+    """
+    :func:`render`, with the slowly serialized messages of the wrong shape made once.
+
+    A 10,000-point window takes rclpy milliseconds to serialize (tens under load): made
+    once, before the timed run, and restamped, it costs what the other messages do.
+
+    :param recipes: the recipes to make ahead, by index
+    """
+
+    def __init__(self, recipes=()):
+        self.made = {index: render(recipe, 0, 0) for index, recipe in enumerate(recipes)
+                     if recipe['category'] in ODD}
+
+    def __call__(self, index, recipe, now_ns, newest_ns):
+        """Render recipe number ``index`` as :func:`render` does."""
+        if recipe['category'] not in ODD:
+            return render(recipe, now_ns, newest_ns)
+        if index not in self.made:
+            self.made[index] = render(recipe, 0, 0)
+        return restamp(self.made[index], newest_ns)
+
+
 def publish(rate, duration, out, seed=0):
     """
     Publish rendered recipes round robin at ``rate`` messages/s for ``duration`` s.
+
+    It starts once every topic's subscribers are matched and a state has been seen, so
+    every message counted as sent can reach a node (a message published before the match
+    is lost, and would be counted as sent but never rejected).
 
     :param rate: messages per second, all topics together
     :param duration: seconds
@@ -200,12 +253,15 @@ def publish(rate, duration, out, seed=0):
     :param seed: the recipes' seed
     """
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from pneu_teleop.nodes.qos import publish_qos
     from pneu_teleop.interface.wire import message_class
     from pneu_teleop.interface.topics import TOPIC_TYPES
     recipes = draw_recipes(40, seed)
     rclpy.init()
     node = rclpy.create_node('pneu_teleop_fuzzer')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     publishers = {key: node.create_publisher(message_class(TOPIC_TYPES[topic]), topic,
                                              publish_qos(False))
                   for key, topic in FUZZED.items()}
@@ -219,21 +275,22 @@ def publish(rate, duration, out, seed=0):
     node.create_subscription(message_class(TOPIC_TYPES[TOPICS['state']]), TOPICS['state'],
                              on_state, 10, raw=True)
     counts, digests = {}, set()
-    start = time.monotonic()
-    sent = 0
+    renderer = Renderer(recipes)
     try:
+        _wait_matched(executor, publishers, newest)
+        start = time.monotonic()
+        sent = 0
+        spun = start
         while time.monotonic() - start < duration:
-            rclpy.spin_once(node, timeout_sec=0.0)
-            due = start + sent / rate
-            if time.monotonic() < due:
-                time.sleep(max(0.0, due - time.monotonic()))
+            due, now = start + sent / rate, time.monotonic()
+            if now < due or now - spun > SPIN_EVERY_S:
+                # take the states that came (the newest stamp), waiting out the time to the
+                # next message; behind time, only every SPIN_EVERY_S (a spin costs ms here)
+                executor.spin_once(timeout_sec=max(0.0, due - now))
+                spun = time.monotonic()
                 continue
             recipe = recipes[sent % len(recipes)]
-            if newest[0] is None and recipe['category'] == 'duplicate':
-                sent += 1
-                continue  # no state seen yet: nothing to duplicate
-            now = time.time_ns()
-            data = render(recipe, now, newest[0] if newest[0] is not None else now)
+            data = renderer(sent % len(recipes), recipe, time.time_ns(), newest[0])
             publishers[recipe['topic']].publish(data)
             # Fast DDS pads a serialized payload to a multiple of 4 bytes on the way: the
             # recorder stores the padded bytes
@@ -242,13 +299,27 @@ def publish(rate, duration, out, seed=0):
             key = f"{recipe['topic']}/{recipe['category']}"
             counts[key] = counts.get(key, 0) + 1
             sent += 1
-    finally:
         elapsed = time.monotonic() - start
+    finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     with open(out, 'w', encoding='utf-8') as stream:
         json.dump({'counts': counts, 'sent': sum(counts.values()), 'elapsed_s': elapsed,
                    'sha1': sorted(digests)}, stream)
+
+
+def _wait_matched(executor, publishers, newest):
+    """Spin until every publisher has a subscriber and a state arrived, or fail."""
+    deadline = time.monotonic() + MATCH_TIMEOUT_S
+    while not (newest[0] is not None and
+               all(p.get_subscription_count() > 0 for p in publishers.values())):
+        if time.monotonic() > deadline:
+            unmatched = [p.topic_name for p in publishers.values()
+                         if p.get_subscription_count() == 0]
+            raise TimeoutError(f'fuzz: after {MATCH_TIMEOUT_S:.0f} s, no subscriber on '
+                               f'{unmatched or "none"}, state seen: {newest[0] is not None}')
+        executor.spin_once(timeout_sec=0.01)
 
 
 def main(argv=None):
@@ -258,7 +329,16 @@ def main(argv=None):
     parser.add_argument('--duration', type=float, default=10.0)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--out', required=True)
+    parser.add_argument('--priority', type=int, default=0,
+                        help='SCHED_FIFO priority (0: normal scheduling), below the nodes, '
+                        'so that the rate holds on a graph that keeps the cores busy')
     args = parser.parse_args(argv)
+    if args.priority:
+        try:  # before rclpy starts its threads: they inherit the policy
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
+        except PermissionError:
+            print(f'fuzz: SCHED_FIFO {args.priority} not permitted; normal scheduling',
+                  file=sys.stderr)
     publish(args.rate, args.duration, args.out, args.seed)
     return 0
 

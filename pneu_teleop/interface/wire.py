@@ -235,6 +235,19 @@ def window_layout(points: int) -> Layout:
     return Layout(_WINDOW_PREFIX + [Field('I', points)] + POINT * points)
 
 
+def _max_window_bytes():
+    """
+    Return the most bytes a window of ``MAX_WINDOW_POINTS`` points can take.
+
+    The layout this side encodes grows by a fixed step per point; a sender may add one
+    effort per point (16 bytes at most: count, padding, a double) and names and a frame id
+    (1 KiB allowed).
+    """
+    per_point = window_layout(2).size - window_layout(1).size
+    return window_layout(1).size + (MAX_WINDOW_POINTS - 1) * per_point + \
+        MAX_WINDOW_POINTS * 16 + 1024
+
+
 class WindowCodec:
     """
     Encode and decode reference windows (``trajectory_msgs/JointTrajectory``).
@@ -278,8 +291,11 @@ class WindowCodec:
 
         :param data: CDR bytes of a ``JointTrajectory``
         :returns: (stamp ns, x1D, x2D, x3D) with one value per point, or ``None`` when it
-            cannot be read as a window (no points, a point without a position, another joint)
+            cannot be read as a window (no points, a point without a position, another joint,
+            more bytes than ``MAX_WINDOW_BYTES``)
         """
+        if len(data) > MAX_WINDOW_BYTES:
+            return None  # longer than any window: refused unread (rclpy would take ms)
         fast = self._decode_fixed(data)
         return fast if fast is not None else self._decode_any(data)
 
@@ -306,6 +322,9 @@ class WindowCodec:
         message = deserialize(data, 'trajectory_msgs/msg/JointTrajectory')
         # not a JointTrajectory: the caller counts it as rejected
         return None if message is None else window_from_message(message)
+
+
+MAX_WINDOW_BYTES = _max_window_bytes()
 
 
 def _prefix_matches(fields):

@@ -31,7 +31,7 @@ from pneu_teleop.core.loop_stats import LoopStats
 from pneu_teleop.core.node_configs import reference_config
 from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import DeviceMapping
-from pneu_teleop.core.sample_grid import due_sample, finite, sample_index
+from pneu_teleop.core.sample_grid import finite, sample_index, window_due
 from pneu_teleop.interface.topics import JOINT, TOPICS
 from pneu_teleop.interface.wire import StateCodec, WindowCodec, WrenchCodec
 from pneu_teleop.nodes.lifecycle import run_nodes
@@ -186,9 +186,11 @@ class MasterReferenceNode(TeleopNode):
         now_ns = self.steady.now().nanoseconds
         if self.started_ns is None:
             return  # waiting for the slave's first sample
-        k = due_sample(now_ns - self.started_ns, self.period_ns)
-        skipped = max(0, k - self.published_up_to - 1) if self.published_up_to >= 0 else 0
-        self.publish_window(k + 1, self.epoch_ns + (k + 1) * self.period_ns)
+        window, skipped = window_due(now_ns - self.started_ns, self.period_ns,
+                                     self.published_up_to)
+        if window is None:
+            return  # a second tick for the same sample: its window is already out
+        self.publish_window(window, self.epoch_ns + window * self.period_ns)
         self.loop.tick(now_ns * 1e-9, skipped=skipped)
 
     # device -----------------------------------------------------------------------------
