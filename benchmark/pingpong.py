@@ -45,6 +45,27 @@ def bench_node(prefix):
     return role, node, stop, LoopStats(0.001, window=10 ** 6)
 
 
+def spin_and_report(node, stop, summary):
+    """
+    Spin ``node`` until ``stop`` completes, print ``summary()`` as JSON, and leave at once.
+
+    :param node: the benchmark's node
+    :param stop: the Future SIGINT completes (from :func:`bench_node`)
+    :param summary: returns the figures to print, or ``None`` to print nothing
+    """
+    executor = EventsExecutor()
+    executor.add_node(node)
+    while not stop.done():
+        executor.spin_until_future_complete(stop, timeout_sec=1.0)
+    figures = summary()
+    if figures is not None:
+        print(json.dumps(figures), flush=True)
+    node.destroy_node()
+    executor.shutdown()
+    rclpy.try_shutdown()
+    os._exit(0)  # rclpy's threads must not delay the parent's collection of the figures
+
+
 def main():
     """Run one side of the ping-pong."""
     role, node, stop, stats = bench_node('bench_')
@@ -73,16 +94,7 @@ def main():
             publisher.publish(reply)
 
         node.create_subscription(JointState, '/bench/ping', echo, CONTROL_QOS)
-    executor = EventsExecutor()
-    executor.add_node(node)
-    while not stop.done():
-        executor.spin_until_future_complete(stop, timeout_sec=1.0)
-    if role == 'ping':
-        print(json.dumps(stats.summary()), flush=True)
-    node.destroy_node()
-    executor.shutdown()
-    rclpy.try_shutdown()
-    os._exit(0)
+    spin_and_report(node, stop, stats.summary if role == 'ping' else lambda: None)
 
 
 if __name__ == '__main__':

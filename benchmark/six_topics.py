@@ -17,8 +17,6 @@ the floor and beside the graph alike.
 Usage: python benchmark/six_topics.py floor|view [--priority P]
 """
 
-import json
-import os
 import pathlib
 import sys
 import time
@@ -26,16 +24,14 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from pingpong import bench_node  # noqa: E402 (this script's folder)
+from pingpong import bench_node, spin_and_report  # noqa: E402 (this script's folder)
 from pneu_teleop.core.loop_stats import LoopStats  # noqa: E402
 from pneu_teleop.core.sample_grid import due_sample  # noqa: E402
 from pneu_teleop.interface.topics import TOPICS  # noqa: E402
 from pneu_teleop.interface.wire import (  # noqa: E402
     PressureCodec, StateCodec, WindowCodec, WrenchCodec)
 from pneu_teleop.nodes.qos import CONTROL_QOS, PUBLISH_QOS, RECORD_QOS  # noqa: E402
-import rclpy  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.experimental import EventsExecutor  # noqa: E402
 from sensor_msgs.msg import FluidPressure, JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
@@ -129,15 +125,7 @@ def main():
         floor(node, stats)
     else:
         view = View(node)
-    executor = EventsExecutor()
-    executor.add_node(node)
-    while not stop.done():
-        executor.spin_until_future_complete(stop, timeout_sec=1.0)
-    print(json.dumps(stats.summary() if view is None else view.summary()), flush=True)
-    node.destroy_node()
-    executor.shutdown()
-    rclpy.try_shutdown()
-    os._exit(0)
+    spin_and_report(node, stop, stats.summary if view is None else view.summary)
 
 
 if __name__ == '__main__':

@@ -178,6 +178,30 @@ def test_offline_bag_analyzes_exactly_as_simulate(tmp_path, capsys):
     assert main(['simulate', str(RAMP), '--record', str(bag_dir)]) == 2  # never overwritten
 
 
+def test_an_adapting_offline_run_records_the_delay_estimate_of_every_sample(tmp_path):
+    from pneu_teleop.interface.topics import DELAY_ESTIMATE
+    from pneu_teleop.interface.wire import Vector3Codec
+    scenario_file = pathlib.Path(__file__).parents[1] / 'config' / 'delay_step.yaml'
+    bag_dir = tmp_path / 'adapting'
+    assert main(['simulate', str(scenario_file), '--record', str(bag_dir),
+                 '--set', 'master_reference.duration=0.5']) == 0
+    offline = simulate(load_scenario(scenario_file,
+                                     overrides=['master_reference.duration=0.5'])).trajectories
+    codec = Vector3Codec()
+    records = list(open_bag(bag_dir).messages([DELAY_ESTIMATE]))
+    assert [r.sequence for r in records] == list(range(1, offline.x1.size + 1))
+    decoded = [codec.decode(r.data) for r in records]
+    # as the controller node publishes it: the state's stamp; x, y, z = D_hat, confidence, N
+    assert [d[0] for d in decoded] == [k * 1_000_000 for k in range(offline.x1.size)]
+    assert [d[1] for d in decoded] == [float(v) for v in offline.delay_estimate]
+    assert [d[2] for d in decoded] == [float(v) for v in offline.delay_confidence]
+    assert [d[3] for d in decoded] == [float(v) for v in offline.delay_in_use]
+    # without adaptation there is no such topic
+    plain = tmp_path / 'plain'
+    main(['simulate', str(RAMP), '--record', str(plain), '--set', 'master_reference.duration=0.2'])
+    assert not list(open_bag(plain).messages([DELAY_ESTIMATE]))
+
+
 def test_analyze_outputs(tmp_path, capsys):
     bag_dir = tmp_path / 'offline'
     main(['simulate', str(RAMP), '--record', str(bag_dir)])
@@ -326,6 +350,14 @@ def test_recorder_start_up_checks(context, tmp_path):
     recorder.on_drain()
     recorder.on_shutdown()
     recorder.destroy_node()
+
+
+def test_the_recorder_takes_every_design_topic_but_the_clock_by_default():
+    # DESIGN section 3 without /clock, plus /parameter_events (the run's parameter changes)
+    from pneu_teleop.core.parameters import RECORDED_TOPICS
+    from pneu_teleop.interface import topics
+    assert sorted(RECORDED_TOPICS) == sorted(
+        set(topics.TOPIC_TYPES) - {topics.CLOCK}), 'the core table and the topics differ'
 
 
 @pytest.mark.ros

@@ -3,7 +3,8 @@ The fault campaign's short subset, over real DDS (``make reliability`` runs all 
 
 One kill (the controller: the actuator's own watchdog vents), one stall (the master for
 200 ms: the controller latches, does not resume after SIGCONT, and tracks again after
-``reset_fault``), 10 s of malformed input at 2 kHz, 60 s of soak. Each asserts its case's
+``reset_fault``), 10 s of malformed input at 2 kHz, 60 s of soak, and a 0.2 s partition of
+the link between the master's and the slave's hosts (root only). Each asserts its case's
 guarantees from the bag (:mod:`pneu_teleop.core.fault_checks`), never a rate; the reaction
 bounds are the timeouts plus a margin for this loaded machine, and the measured figures go
 to the README's table from ``make reliability``.
@@ -12,8 +13,9 @@ to the README's table from ``make reliability``.
 import os
 
 from pneu_teleop.core.config import load_scenario
-from pneu_teleop.faults import cases
+from pneu_teleop.faults import cases, link_cases
 from pneu_teleop.faults.campaign import SCENARIO
+from pneu_teleop.hosts import leftovers
 import pytest
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
@@ -75,3 +77,17 @@ def test_sixty_seconds_of_soak_memory_files_and_no_gap(case):
     verdicts = cases.soak(case, 60.0)
     assert not _failed(verdicts), verdicts
     assert sum(1 for v in verdicts if v.check.endswith('fds constant')) == 5
+
+
+@pytest.mark.domain_offset(4)
+@pytest.mark.skipif(os.geteuid() != 0, reason='namespaces need root')
+def test_a_partitioned_link_latches_does_not_resume_on_heal_and_resets_clean(case):
+    verdicts = link_cases.partition(case, 0.2)
+    assert not _failed(verdicts, allowed=('safe command within',)), verdicts
+    checks = _by_check(verdicts)
+    assert checks['no self-resume'].passed
+    assert checks['tracking again after reset_fault + enable'].passed
+    reaction = next(v for v in verdicts if v.check.startswith('safe command within'))
+    assert float(reaction.figure.split()[0]) <= \
+        (cases.CONTROLLER_BOUND_S + LOAD_MARGIN_S) * 1e3, reaction
+    assert not leftovers(f'{DOMAIN + 4}f'), 'the hosts of the case are not all removed'

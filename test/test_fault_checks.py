@@ -43,6 +43,9 @@ def test_safe_command_within_the_bound_from_the_fault():
     assert verdict.passed and verdict.figure == '55.0 ms'
     assert not checks.safe_within(commands, FAULT, 0.0, 0.05).passed
     assert checks.safe_within(stream([2.0] * 2000), FAULT, 0.0, 1.0).figure == 'never'
+    # the reaction is the send time (publish_time), when known: sent at 55 ms, received at 62
+    late = [c._replace(published=c.received, received=c.received + 7 * MS) for c in commands]
+    assert checks.safe_within(late, FAULT, 0.0, 0.06).figure == '55.0 ms'
     # a safe command before the fault does not count
     early = stream([0.0] + [2.0] * 1999)
     assert checks.first_safe_after(early, FAULT, 0.0) is None

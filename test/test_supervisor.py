@@ -461,6 +461,26 @@ def test_a_stall_of_this_process_longer_than_the_state_timeout_latches():
         [(0.0, FAULT)]
 
 
+def test_an_input_before_the_watchdog_after_a_stall_is_answered_safe():
+    """Stall: the first input after the gap latches it, before the next check runs."""
+    supervisor, clock, _ = running(state_timeout=0.05)
+    assert supervisor.on_watchdog() == []
+    clock.advance(0.2)  # SIGSTOP for 200 ms; on SIGCONT the executor runs a window first
+    answers = supervisor.on_window(T_NS, window())
+    assert supervisor.fault == 'controller stalled for 0.200 s'
+    assert [(a.command, a.reason) for a in answers] == [(0.0, LATCHED)]
+    assert [(a.command, a.reason) for a in supervisor.on_state(T_NS, 0.0, 0.0)] == \
+        [(0.0, FAULT)]
+    # a state first does the same; a gap within the timeout latches nothing
+    other, clock, _ = running(state_timeout=0.05)
+    other.on_watchdog()
+    clock.advance(0.04)
+    assert other.on_state(T_NS, 0.0, 0.0) and not other.fault
+    clock.advance(0.2)
+    assert [(a.command, a.reason) for a in other.on_state(2 * T_NS, 0.0, 0.0)] == \
+        [(0.0, LATCHED), (0.0, FAULT)]
+
+
 def test_a_stall_latches_only_in_real_time_and_once_inputs_have_started():
     """Stall: lockstep (sim time may pause) and start-up never latch on a gap."""
     lockstep, clock, _ = running(lockstep=True)

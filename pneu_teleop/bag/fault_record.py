@@ -97,7 +97,7 @@ def read_fault_record(path, injected=frozenset()):
             decoded = pressure.decode(message.data)
             if decoded is not None:
                 record.commands.append(Command(decoded[0], decoded[1], message.log_time,
-                                               message.sequence))
+                                               message.sequence, message.publish_time))
         elif topic == state_topic:
             decoded = state.decode(message.data)
             if decoded is not None:

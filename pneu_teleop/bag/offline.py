@@ -7,8 +7,9 @@ nodes' own codecs, with ``log_time = publish_time = k T`` (sim time from 0) and
 :class:`~pneu_teleop.core.reference.Reference`), the plant's state (effort = A times the
 pressure applied over the previous sample, as the plant node publishes it) and force, the
 controller's command and estimate, and the reflector's output (the core
-:class:`~pneu_teleop.core.reflector.ForceReflector`, stepped once per sample). So
-``pneu-teleop analyze`` reads offline and ROS runs alike.
+:class:`~pneu_teleop.core.reflector.ForceReflector`, stepped once per sample); with
+``delay_adaptation`` on, the controller's delay estimate too (x the estimate, y its
+confidence, z the N in use). So ``pneu-teleop analyze`` reads offline and ROS runs alike.
 """
 
 import datetime
@@ -20,8 +21,9 @@ from pneu_teleop.core.reference import Reference
 from pneu_teleop.core.reflector import ForceReflector
 from pneu_teleop.interface import qos
 from pneu_teleop.interface.stamps import to_ns
-from pneu_teleop.interface.topics import TOPIC_TYPES, TOPICS
-from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.interface.topics import DELAY_ESTIMATE, TOPIC_TYPES, TOPICS
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, Vector3Codec, WindowCodec, \
+    WrenchCodec
 
 
 def _qos():
@@ -60,6 +62,9 @@ def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
     for name in names:
         writer.add_topic(TOPICS[name], TOPIC_TYPES[TOPICS[name]], _qos())
     use_estimate = scenario.reflector.source == 'estimate'
+    delays = _delay_payloads(runs, period_ns)
+    if delays is not None:
+        writer.add_topic(DELAY_ESTIMATE, TOPIC_TYPES[DELAY_ESTIMATE], _qos())
     for k in range(runs.x1.size):
         stamp = k * period_ns
         points = [reference.at_sample(k + i) for i in range(preview + 1)]
@@ -77,6 +82,22 @@ def record_simulation(result, bag_dir, parameter_text, flush_every=1000):
             wrench_codec.encode(stamp, feedback, 0.0, 0.0, 0.0, 0.0, 0.0))
         for name, data in zip(names, payloads):
             writer.write(TOPICS[name], data, stamp, stamp, k + 1)
+        if delays is not None:
+            writer.write(DELAY_ESTIMATE, delays(k), stamp, stamp, k + 1)
         if (k + 1) % flush_every == 0:
             writer.flush()
     return writer.close({'mode': 'offline', 'samples': str(runs.x1.size)})
+
+
+def _delay_payloads(runs, period_ns):
+    """
+    Return k -> the delay estimate message of sample k, or ``None`` (no adaptation).
+
+    As the controller node publishes it after each command: ``Vector3Stamped`` with the
+    state's stamp, x the estimate, y its confidence, z the N in use (samples).
+    """
+    if runs.delay_estimate is None:
+        return None
+    codec = Vector3Codec()
+    return lambda k: codec.encode(k * period_ns, float(runs.delay_estimate[k]),
+                                  float(runs.delay_confidence[k]), float(runs.delay_in_use[k]))

@@ -101,8 +101,8 @@ def simulate_batch(scenarios: list[Scenario],
     counter = SimpleNamespace(done=0, total=total, report=progress)
     for chunk in chunks:
         group = [scenarios[i] for i in chunk]
-        chunk_results = _run_compiled(group, counter, trajectories, batch_jit.kernel()) \
-            if compiled else _run_group(group, counter, trajectories)
+        chunk_results = _run_engine(group, counter, trajectories,
+                                    batch_jit.kernel() if compiled else None)
         for index, result in zip(chunk, chunk_results):
             results[index] = result
     return results
@@ -143,9 +143,22 @@ def _run_scalar(scenarios, counter, keep):
 def _run_chunk(job):
     scenarios, trajectories, compiled = job
     counter = SimpleNamespace(done=0, total=0, report=None)
-    if compiled:
-        return _run_compiled(scenarios, counter, trajectories, batch_jit.kernel(quiet=True))
-    return _run_group(scenarios, counter, trajectories)
+    return _run_engine(scenarios, counter, trajectories,
+                       batch_jit.kernel(quiet=True) if compiled else None)
+
+
+def _run_engine(scenarios, counter, keep, kernel):
+    """
+    Simulate one group with the engine it needs: the one dispatch of every path.
+
+    :param kernel: the compiled kernel, or ``None`` for the numpy engine (or a worker whose
+        numba failed where its parent's did not)
+    """
+    if scenarios[0].controller.delay_adaptation != 'off':  # one group: all or none adapt
+        return _run_scalar(scenarios, counter, keep)
+    if kernel is None:
+        return _run_group(scenarios, counter, keep)
+    return _run_compiled(scenarios, counter, keep, kernel)
 
 
 def engine() -> str:
@@ -163,10 +176,6 @@ def engine() -> str:
 
 
 def _run_compiled(scenarios, counter, keep, compiled):
-    if compiled is None:  # a worker whose numba failed where its parent's did not
-        return _run_group(scenarios, counter, keep)
-    if scenarios[0].controller.delay_adaptation != 'off':  # one group: all or none adapt
-        return _run_scalar(scenarios, counter, keep)
     tables = {}
     results = []
     for scenario in scenarios:
@@ -218,8 +227,6 @@ def _reference_columns(scenarios, samples):
 
 def _run_group(scenarios, counter, keep=True):
     first = scenarios[0]
-    if first.controller.delay_adaptation != 'off':
-        return _run_scalar(scenarios, counter, keep)
     count = len(scenarios)
     samples = first.reference.samples
     preview = first.reference.preview_steps

@@ -29,12 +29,17 @@ NS_PER_S = 1_000_000_000
 
 
 class Command(NamedTuple):
-    """A pressure command as recorded: its stamp, value (Pa), receive time, sequence."""
+    """
+    A pressure command as recorded: stamp, value (Pa), receive time, sequence, send time.
+
+    ``published`` is the writer's source timestamp (the bag's ``publish_time``; 0: unknown).
+    """
 
     stamp: int
     value: float
     received: int
     sequence: int = 0
+    published: int = 0
 
 
 class State(NamedTuple):
@@ -99,6 +104,10 @@ def safe_within(commands: Sequence[Command], fault_ns: int, safe: float,
     """
     Check that the safe command was issued within ``bound_s`` of the fault.
 
+    Issued is when the controller's writer sent it (its source timestamp), not when the
+    recorder received it: delivery is not the controller's reaction. Without a send time,
+    the receive time is used.
+
     :param commands: the commands, in receive order
     :param fault_ns: when the fault began (ns)
     :param safe: the safe command (Pa)
@@ -108,7 +117,7 @@ def safe_within(commands: Sequence[Command], fault_ns: int, safe: float,
     first = first_safe_after(commands, fault_ns, safe)
     if first is None:
         return Verdict('safe command issued', False, 'never')
-    reaction = (first.received - fault_ns) / NS_PER_S
+    reaction = ((first.published or first.received) - fault_ns) / NS_PER_S
     return Verdict(f'safe command within {bound_s * 1e3:.0f} ms', reaction <= bound_s,
                    f'{reaction * 1e3:.1f} ms')
 

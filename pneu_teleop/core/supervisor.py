@@ -30,9 +30,10 @@ Safety:
   stall of this process cannot answer queued states from a dead master's last window;
 - a computed command or estimate that is not finite latches a fault;
 - in real time, a gap between two watchdog checks longer than ``state_timeout`` (this
-  process was stalled: SIGSTOP, starvation) latches a fault (``controller stalled``): the
-  actuator's own watchdog has vented meanwhile, and answering the queued states would resume
-  motion without the operator;
+  process was stalled: SIGSTOP, starvation) latches a fault (``controller stalled``), seen by
+  the next check or by the first input that arrives before it: the actuator's own watchdog
+  has vented meanwhile, and answering the queued states would resume motion without the
+  operator;
 - in a fault every command is the safe command (``vent`` = 0 Pa, ``hold`` = the last valid
   command, both clipped to the limits), on each state and on each watchdog tick while no state
   arrives, until :meth:`Supervisor.reset` succeeds, which it does only with fresh inputs; it
@@ -198,6 +199,7 @@ class Supervisor:
         :returns: the commands to publish
         """
         out = []
+        self._latch_if_stalled(out)
         self._take_state(out, stamp_ns, x1, x2, effort if physical(effort) else 0.0)
         return out
 
@@ -210,6 +212,7 @@ class Supervisor:
         :returns: the commands to publish
         """
         out = []
+        self._latch_if_stalled(out)
         self._store_window(out, stamp_ns, window)
         return out
 
@@ -400,13 +403,29 @@ class Supervisor:
 
     def _stalled(self):
         """Real time: how long this process went without a watchdog check, if too long."""
+        reason = self._stall_seen()
+        self.last_check_time = self.clock()
+        return reason
+
+    def _stall_seen(self):
         now = self.clock()
         gap = 0.0 if self.last_check_time is None else now - self.last_check_time
-        self.last_check_time = now
         started = self.last_state_time is not None and self.last_reference_time is not None
         if self.settings.lockstep or not started or gap <= self.settings.state_timeout:
             return ''
         return f'controller stalled for {gap:.3f} s'
+
+    def _latch_if_stalled(self, out):
+        """
+        Latch before answering an input that finds the watchdog silent too long.
+
+        After a stall the executor may run the queued inputs before the watchdog: the first
+        of them, not the next check, must see the gap, or fresh states would be answered
+        (motion resumed) for up to a watchdog period.
+        """
+        stalled = '' if self.fault else self._stall_seen()
+        if stalled:
+            self._latch(out, stalled)
 
     def _check(self, out):
         stalled = self._stalled()

@@ -1,11 +1,10 @@
 """
 The fault campaign (``make reliability``): every case, one after the other, and the table.
 
-Each row is a case (:mod:`pneu_teleop.faults.cases`) on the one-host layout: its expectation,
-the measured figures of its checks, and pass or fail (every check held). The link cases
-(partition, loss, bursts, jitter, reordering) belong to the two-host layout and plug in here
-as entries of :data:`LINK_CASES` once ``--hosts`` exists; until then they are listed as not
-run.
+Each row is a case: its expectation, the measured figures of its checks, and pass or fail
+(every check held). The node cases (:mod:`pneu_teleop.faults.cases`) run on one host; the
+link cases (:mod:`pneu_teleop.faults.link_cases`: partition, loss, bursts, jitter,
+reordering) on the two-host layout.
 
 ``python -m pneu_teleop.faults.campaign [--only REGEX] [--soak S] [--fuzz S] [--out DIR]``
 """
@@ -22,7 +21,7 @@ import traceback
 
 from pneu_teleop.core.config import load_scenario
 from pneu_teleop.core.fault_checks import Verdict
-from pneu_teleop.faults import cases
+from pneu_teleop.faults import cases, link_cases
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / 'config' / 'teleop.yaml'
@@ -39,9 +38,6 @@ STALL_EXPECT = {
     'long': 'as a kill; no self-resume after SIGCONT; clean after reset_fault + enable',
     'benign': 'no fault, no unsafe command, nothing lost',
 }
-# the link cases of the two-host layout (section 1): not on one host
-LINK_CASES = ('link partition 0.2 s', 'link partition 2 s', 'link loss 1 %', 'link loss 5 %',
-              'link loss 20 %', 'link loss bursts', 'link jitter', 'link reordering')
 
 
 def case_list(soak_s, fuzz_s):
@@ -78,7 +74,7 @@ def case_list(soak_s, fuzz_s):
         (f'soak {soak_s / 60:.0f} min', 'no gap; RSS growth < 5 MB after the first minute; '
          'fds constant', lambda case: cases.soak(case, soak_s)),
     ]
-    return entries
+    return entries + link_cases.entries()
 
 
 def run_case(name, function, work, domain, scenario, priority=50):
@@ -108,9 +104,6 @@ def table(rows):
     """
     lines = ['| case | expectation | measured | result |', '|---|---|---|---|']
     for name, expectation, verdicts, _ in rows:
-        if verdicts is None:
-            lines.append(f'| {name} | {expectation} | not run on one host | - |')
-            continue
         passed = all(v.passed for v in verdicts)
         measured = '; '.join(f'{v.check}: {v.figure}' + ('' if v.passed else ' **(fail)**')
                              for v in verdicts)
@@ -120,7 +113,7 @@ def table(rows):
 
 def main(argv=None):
     """Run the campaign; print the table; exit 1 if a case failed."""
-    parser = argparse.ArgumentParser(description='the fault campaign (one-host layout)')
+    parser = argparse.ArgumentParser(description='the fault campaign')
     parser.add_argument('--only', default='', help='run the cases whose name matches')
     parser.add_argument('--soak', type=float, default=600.0, help='soak length (s)')
     parser.add_argument('--fuzz', type=float, default=30.0, help='malformed input (s)')
@@ -143,16 +136,14 @@ def main(argv=None):
         passed = all(v.passed for v in verdicts)
         sys.stderr.write(f"{'pass' if passed else 'FAIL'} ({seconds:.0f} s)\n")
         rows.append((name, expectation, verdicts, seconds))
-    if not args.only:
-        rows += [(name, 'see the two-host layout (section 1)', None, 0.0) for name in LINK_CASES]
-    print(f'fault campaign, one host ({cases.environment_note()}); logs in {out}')
+    print(f'fault campaign ({cases.environment_note()}); logs in {out}')
     print(table(rows))
     if args.json:
         pathlib.Path(args.json).write_text(json.dumps(
             [{'case': n, 'expectation': e, 'seconds': s,
-              'verdicts': None if v is None else [x._asdict() for x in v]}
+              'verdicts': [x._asdict() for x in v]}
              for n, e, v, s in rows], indent=2), encoding='utf-8')
-    return 0 if all(v is None or all(x.passed for x in v) for _, _, v, _ in rows) else 1
+    return 0 if all(all(x.passed for x in v) for _, _, v, _ in rows) else 1
 
 
 if __name__ == '__main__':

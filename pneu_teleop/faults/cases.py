@@ -64,10 +64,13 @@ class Case:
         for graph in self.graphs:
             graph.close()
 
-    def finish(self, graph, victims=(), injected=frozenset(), recorder_died=False):
+    def finish(self, graph, victims=(), injected=frozenset(), recorder_died=False,
+               across_link=()):
         """
         Stop the graph and judge what every case must hold.
 
+        :param across_link: topics that reach the recorder over an impaired link: what the
+            link dropped is reported, not judged (their writers' history may wrap first)
         :returns: (verdicts, the bag's :class:`FaultRecord` or ``None``)
         """
         codes = graph.close()
@@ -86,9 +89,14 @@ class Case:
             except BagError as error:
                 verdicts.append(Verdict('bag readable', False, str(error)[:80]))
         if record is not None:
+            local = {t: s for t, s in record.sequences.items() if t not in across_link}
             verdicts += [checks.commands_finite(record.commands),
                          checks.commands_within(record.commands, -LIMIT, LIMIT),
-                         checks.no_gaps(record.sequences)]
+                         checks.no_gaps(local)]
+            if across_link:
+                linked = checks.no_gaps({t: s for t, s in record.sequences.items()
+                                         if t in across_link})
+                verdicts.append(Verdict('across the link (information)', True, linked.figure))
         return verdicts, record
 
 
@@ -96,7 +104,7 @@ def _fault(graph):
     return graph.diagnostic('controller', 'fault')
 
 
-def _reset_and_track(graph, verdicts):
+def reset_and_track(graph, verdicts):
     """Reset the fault, enable, and wait for tracking: the clean state after the fault."""
     # as an operator does: reset once the inputs are fresh (after a long stall, DDS may take
     # a few seconds to deliver to the woken reader again)
@@ -127,7 +135,7 @@ def kill(case, victim):
     graph = case.graph()
     graph.settle(1.0)
     graph.ensure_tracking()
-    at = graph.kill(victim)
+    at, killed = graph.kill(victim), time.monotonic()
     if victim in ('master_reference', 'plant_simulator'):
         graph.wait(lambda: _fault(graph) not in (None, 'none'), 5.0, 'the fault latched')
     graph.settle(1.5)
@@ -155,9 +163,20 @@ def kill(case, victim):
                                            ACTUATOR_BOUND_S + LINE_DELAY_S),
                      Verdict('actuator watchdog tripped', bool(trips), f'{trips} trips')]
     else:
+        # the bag of a killed recorder ends with it: the operator saw the commands after it
         verdicts += [Verdict('no fault in the controller', fault == 'none', str(fault)),
+                     _seen_tracking(graph, killed) if victim == 'recorder' else
                      _still_tracking(record, at)]
     return verdicts
+
+
+def _seen_tracking(graph, since):
+    """Judge 'control goes on' from the operator's own log (monotonic arrival times)."""
+    after = [value for arrived, value, _ in graph.observer.command_log if arrived > since + 0.5]
+    moving = sum(1 for value in after if value != 0.0)
+    return Verdict('control goes on (seen by the operator)', bool(after) and
+                   moving > len(after) // 2, f'{moving} of {len(after)} commands not safe '
+                   'after the fault')
 
 
 def _still_tracking(record, since_ns):
@@ -183,7 +202,7 @@ def stall(case, victim, seconds):
     reset_at = None
     verdicts = []
     if long_stall and victim in ('master_reference', 'plant_simulator', 'controller'):
-        reset_at = _reset_and_track(graph, verdicts)
+        reset_at = reset_and_track(graph, verdicts)
         graph.settle(0.5)
     own, record = case.finish(graph)
     verdicts = own + verdicts
@@ -240,7 +259,7 @@ def restart(case, victim):
                if arrived > started + 0.5 and v != 0.0]
     verdicts = [Verdict('no resume before reset_fault + enable', not resumed,
                         f'{len(resumed)} commands not safe while waiting')]
-    reset_at = _reset_and_track(graph, verdicts)
+    reset_at = reset_and_track(graph, verdicts)
     graph.settle(1.0)
     own, record = case.finish(graph, victims={victim})
     verdicts = own + verdicts
@@ -248,6 +267,16 @@ def restart(case, victim):
         verdicts.append(checks.no_self_resume(record.commands, at, 0.0, until_ns=waited))
         verdicts.append(_still_tracking(record, reset_at))
     return verdicts
+
+
+# rclpy refuses a value of the wrong type itself, before the node's callback, naming the types
+# but not the parameter (its reply answers one parameter of the request: that is the name)
+RCLPY_TYPE_REFUSAL = 'Wrong parameter type, expected '
+
+
+def _explains(name, reason):
+    """Tell whether a refusal's reason names the parameter or the rule it breaks."""
+    return name in reason or reason.startswith(RCLPY_TYPE_REFUSAL)
 
 
 def _fresh(graph, node, since):
@@ -353,7 +382,7 @@ def storm(case, seconds, rate=200.0):
     verdicts, record = case.finish(graph)
     accepted = sum(1 for valid, _, r in results if valid and r.successful)
     refused = [(name, r.reason) for valid, name, r in results if not valid and not r.successful]
-    explained = sum(1 for name, reason in refused if reason.startswith(name) or name in reason)
+    explained = sum(1 for name, reason in refused if _explains(name, reason))
     invalid = sum(1 for valid, *_ in results if not valid)
     verdicts += [Verdict('every valid set applied', accepted == sent - invalid,
                          f'{accepted} of {sent - invalid}'),

@@ -11,6 +11,7 @@ and calls the controller's services. The campaign's hands: :meth:`kill`, :meth:`
 without being told is noted in :attr:`deaths`, as ``run`` notes it.
 """
 
+import contextlib
 import os
 import pathlib
 import signal
@@ -18,13 +19,13 @@ import sys
 import time
 
 from pneu_teleop.core.config import with_overrides
+from pneu_teleop.graph_hosts import LocalLayout
 from pneu_teleop.graph_run import MODULES, Observer, RECORDER_MODULE, wait_for, \
     write_parameter_file
-from pneu_teleop.processes import clean_shared_memory, start_process, stop_processes
+from pneu_teleop.processes import clean_shared_memory, stop_processes
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 
 # the campaign's graph: finite limits (so "within limits" can fail), timeouts as documented
 CAMPAIGN_OVERRIDES = ('controller.pressure_min=-50.0', 'controller.pressure_max=50.0',
@@ -44,10 +45,13 @@ class FaultGraph:
     :param node_parameters: {node: {name: value}} for single nodes
     :param bag: where the recorder writes (default ``work/bag``; ``None``: no recorder)
     :param extra: parameters for every node (default: SCHED_FIFO 50, as deployed)
+    :param layout: where each process runs (:mod:`pneu_teleop.graph_hosts`; default: this
+        host). On two hosts, the caller puts this thread on the slave's host first.
     """
 
     def __init__(self, scenario, work, domain, node_parameters=None, bag='default',
-                 extra=None):
+                 extra=None, layout=None):
+        self.layout = LocalLayout() if layout is None else layout
         self.work = pathlib.Path(work)
         self.work.mkdir(parents=True, exist_ok=True)
         self.scenario = with_overrides(scenario, CAMPAIGN_OVERRIDES)
@@ -59,6 +63,7 @@ class FaultGraph:
             node_parameters.setdefault('recorder', {}).update(
                 output=str(pathlib.Path(self.bag).absolute()), scenario_file=str(self.params))
         extra = {'realtime_priority': 50} if extra is None else dict(extra)
+        self.scenario_priority = extra.get('realtime_priority', 0)
         # the plant starts once the controller, the master (for its first state), this
         # operator and the recorder subscribe to its state: the bag holds sample 0 on
         extra.update(lockstep=False, use_sim_time=False,
@@ -91,8 +96,8 @@ class FaultGraph:
                    '--params-file', str(self.params)]
         for key, value in (parameters or {}).items():
             command += ['-p', f'{key}:={value}']
-        self.processes[name] = start_process(command, self.work / f'{name}{log_suffix}.log',
-                                             self.env)
+        self.processes[name] = self.layout.start(name, command,
+                                                 self.work / f'{name}{log_suffix}.log', self.env)
 
     def _on_levels(self, message):
         for status in message.status:
@@ -170,20 +175,23 @@ class FaultGraph:
 
     def stall(self, name, seconds):
         """
-        SIGSTOP a node, keep spinning for ``seconds``, SIGCONT it.
+        SIGSTOP a node for ``seconds``, then SIGCONT it.
+
+        The operator sleeps meanwhile rather than spin (a spin slice can outlast a 20 ms
+        stall on a loaded machine; what arrives meanwhile waits in its readers' history), and
+        this thread runs above the nodes' SCHED_FIFO until SIGCONT, so the stall lasts what
+        it should on a graph that keeps the cores busy.
 
         :returns: (stop, continue) wall-clock times (ns)
         """
         process = self.processes[name]
-        stopped = time.time_ns()
-        os.killpg(process.pid, signal.SIGSTOP)
-        try:
-            until = time.monotonic() + seconds
-            while time.monotonic() < until:
-                self.executor.spin_until_future_complete(
-                    _NEVER, timeout_sec=min(0.005, max(0.0, until - time.monotonic())))
-        finally:
-            os.killpg(process.pid, signal.SIGCONT)
+        with above_the_nodes(self.scenario_priority):
+            stopped = time.time_ns()
+            os.killpg(process.pid, signal.SIGSTOP)
+            try:
+                time.sleep(seconds)
+            finally:
+                os.killpg(process.pid, signal.SIGCONT)
         return stopped, time.time_ns()
 
     def restart(self, name, parameters=None):
@@ -257,7 +265,31 @@ class FaultGraph:
         return codes
 
 
-_NEVER = Future()
+# a stall's SIGCONT comes from a thread this far above the nodes' priority
+OPERATOR_ABOVE = 5
+
+
+@contextlib.contextmanager
+def above_the_nodes(priority):
+    """
+    Run the calling thread under SCHED_FIFO ``priority + OPERATOR_ABOVE`` meanwhile.
+
+    Only this thread, and only for the block: an operator that spun above the graph for the
+    whole case would starve it. Nothing changes for ``priority`` 0, or where not permitted.
+    """
+    if priority <= 0:
+        yield
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority + OPERATOR_ABOVE))
+    except PermissionError:
+        yield
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, param)
 
 
 def _rss_kb(pid):

@@ -38,9 +38,6 @@ TOPIC_TYPES = {
     CLOCK: 'rosgraph_msgs/msg/Clock',
 }
 
-# what a recorder takes by default: DESIGN 3 without /clock, plus the parameter changes
-RECORDED_TOPICS = tuple(TOPICS.values()) + (DIAGNOSTICS, PARAMETER_EVENTS, DELAY_ESTIMATE)
-
 # what the live view forwards, by the role its view_rate parameter is named after
 VIEWED_TOPICS = {**TOPICS, 'diagnostics': DIAGNOSTICS, 'parameter_events': PARAMETER_EVENTS}
 

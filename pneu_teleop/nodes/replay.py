@@ -3,7 +3,7 @@ The ``replay`` node: republish a recorded bag on its topics, with its original t
 
 Messages go out in receive (``log_time``) order, each when ``(log_time - first) / rate``
 of steady time has passed since the start, as the serialized bytes that were recorded
-(RELIABLE, VOLATILE, KEEP_LAST 1000, as the graph's writers). With ``clock: true`` it
+(RELIABLE, VOLATILE, KEEP_LAST 3000, as the graph's writers). With ``clock: true`` it
 publishes ``/clock`` every ``clock_period`` with the bag time (``first log_time`` plus the
 elapsed replay time times ``rate``) for ``use_sim_time`` consumers. It starts once every
 replayed topic has ``wait_for_subscribers`` matched subscribers and ``start_delay`` has
