@@ -42,6 +42,17 @@ def _failed(verdicts, allowed=()):
     return [v for v in verdicts if not v.passed and not v.check.startswith(allowed)]
 
 
+def _assert_latched_without_resume_then_reset(verdicts):
+    """Assert a dead input's reaction: safe within the bound (+ margin), no resume, reset."""
+    assert not _failed(verdicts, allowed=('safe command within',)), verdicts
+    checks = _by_check(verdicts)
+    assert checks['no self-resume'].passed
+    assert checks['tracking again after reset_fault + enable'].passed
+    reaction = next(v for v in verdicts if v.check.startswith('safe command within'))
+    assert float(reaction.figure.split()[0]) <= \
+        (cases.CONTROLLER_BOUND_S + LOAD_MARGIN_S) * 1e3, reaction
+
+
 @pytest.mark.domain_offset(0)
 def test_killed_controller_the_actuator_vents_and_stays_vented(case):
     verdicts = cases.kill(case, 'controller')
@@ -56,13 +67,7 @@ def test_killed_controller_the_actuator_vents_and_stays_vented(case):
 @pytest.mark.domain_offset(1)
 def test_stalled_master_latches_does_not_resume_and_resets_clean(case):
     verdicts = cases.stall(case, 'master_reference', 0.2)
-    assert not _failed(verdicts, allowed=('safe command within',)), verdicts
-    checks = _by_check(verdicts)
-    assert checks['no self-resume'].passed
-    assert checks['tracking again after reset_fault + enable'].passed
-    reaction = next(v for v in verdicts if v.check.startswith('safe command within'))
-    assert float(reaction.figure.split()[0]) <= \
-        (cases.CONTROLLER_BOUND_S + LOAD_MARGIN_S) * 1e3, reaction
+    _assert_latched_without_resume_then_reset(verdicts)
 
 
 @pytest.mark.domain_offset(2)
@@ -83,11 +88,5 @@ def test_sixty_seconds_of_soak_memory_files_and_no_gap(case):
 @pytest.mark.skipif(os.geteuid() != 0, reason='namespaces need root')
 def test_a_partitioned_link_latches_does_not_resume_on_heal_and_resets_clean(case):
     verdicts = link_cases.partition(case, 0.2)
-    assert not _failed(verdicts, allowed=('safe command within',)), verdicts
-    checks = _by_check(verdicts)
-    assert checks['no self-resume'].passed
-    assert checks['tracking again after reset_fault + enable'].passed
-    reaction = next(v for v in verdicts if v.check.startswith('safe command within'))
-    assert float(reaction.figure.split()[0]) <= \
-        (cases.CONTROLLER_BOUND_S + LOAD_MARGIN_S) * 1e3, reaction
+    _assert_latched_without_resume_then_reset(verdicts)
     assert not leftovers(f'{DOMAIN + 4}f'), 'the hosts of the case are not all removed'
