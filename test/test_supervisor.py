@@ -189,7 +189,7 @@ def test_a_non_finite_window_is_rejected_counted_and_not_fresh(column):
     assert supervisor.on_state(0, 0.0, 0.0)[0].reason == STARTUP  # still no window
 
 
-# staleness: two checks ----------------------------------------------------------------------
+# staleness: checks on time, two checks ------------------------------------------------------
 def test_one_stale_check_does_not_latch_two_in_a_row_do():
     """Staleness: an input stale on one watchdog check is only noted; on the next, latched."""
     supervisor, clock, [answer] = running(state_timeout=0.05)
@@ -201,6 +201,48 @@ def test_one_stale_check_does_not_latch_two_in_a_row_do():
     assert supervisor.fault == 'state stale for 0.060 s'
     assert latched == [Command(0, 0.0, answer.estimate, LATCHED)]
     assert supervisor.counters['stale_events'] == 1 and supervisor.counters['faults'] == 1
+
+
+def test_after_checks_on_time_the_first_stale_check_latches():
+    """
+    Staleness, real time: when the check before came on time, the first stale check latches.
+
+    A plant dead after state 0: checks 4 ms apart (within two 5 ms watchdog periods) find
+    the state 48 ms old (fresh: state_timeout 50 ms), then 52 ms old, and latch there: a
+    dead input latches within its timeout + one watchdog period.
+    """
+    supervisor, clock, [answer] = running(state_timeout=0.05)
+    for _ in range(12):
+        clock.advance(0.004)
+        assert supervisor.on_watchdog() == []
+    clock.advance(0.004)
+    assert supervisor.on_watchdog() == [Command(0, 0.0, answer.estimate, LATCHED)]
+    assert supervisor.fault == 'state stale for 0.052 s'
+    assert supervisor.counters['stale_events'] == 1
+
+
+def test_after_a_gap_or_in_lockstep_staleness_needs_two_checks():
+    """
+    Staleness: after a gap between checks, or in lockstep, the first stale check only notes.
+
+    A check 11 ms after the one before is over two 5 ms periods: the inputs may be queued
+    behind it. In lockstep every check needs a second one, on time or not.
+    """
+    supervisor, clock, _ = running(state_timeout=0.05)
+    supervisor.on_watchdog()
+    clock.advance(0.045)
+    supervisor.on_watchdog()
+    clock.advance(0.011)
+    assert supervisor.on_watchdog() == [] and supervisor.stale_seen
+    assert supervisor.on_watchdog()[0].reason == LATCHED
+    supervisor, clock = make(lockstep=True, lockstep_timeout=0.05)
+    supervisor.on_window(0, window())
+    supervisor.on_state(0, 0.0, 0.0)
+    for _ in range(13):
+        clock.advance(0.004)
+        assert supervisor.on_watchdog() == []
+    assert not supervisor.fault and supervisor.stale_seen
+    assert supervisor.on_watchdog()[0].reason == LATCHED
 
 
 def test_a_fresh_input_between_two_stale_checks_resets_the_rule():

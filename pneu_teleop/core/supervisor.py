@@ -23,8 +23,10 @@ Safety:
   command (start-up, not a fault; ``waiting_for_reference``);
 - a state older than ``state_timeout`` or a window older than ``reference_timeout`` on the
   clock (``lockstep_timeout`` for both in lockstep, where sim time may legitimately pause),
-  seen on two watchdog checks in a row, latches a fault (``stale_events``): on one check it
-  may be a stall of this process, whose inputs are still queued;
+  latches a fault (``stale_events``) on the first watchdog check that sees it if the check
+  before came on time (within two watchdog periods; real time), else on the second check in
+  a row: after a gap the inputs may still be queued behind the check, but checks on time
+  mean this process ran, and its executor takes events in their order of arrival;
 - in real time a window older than the state by more than ``reference_timeout`` (by their
   stamps) is never used: the state waits for a fresher one (``stale_reference_waits``), so a
   stall of this process cannot answer queued states from a dead master's last window;
@@ -50,6 +52,8 @@ from pneu_teleop.core.parameters import SAFE_MODES
 from pneu_teleop.core.sample_grid import finite, physical, StampedBuffer
 
 WATCHDOG_PERIOD = 0.005  # s: the freshness check runs at 200 Hz
+# a check at most this many watchdog periods after the one before came on time (no stall)
+ON_TIME_PERIODS = 2
 # lockstep: windows kept while their states are awaited (interface.qos.LOCKSTEP's depth)
 LOCKSTEP_WINDOWS = 20_000
 
@@ -169,6 +173,7 @@ class Supervisor:
         self.fault = ''
         self.stale_seen = False  # the previous watchdog check found an input stale
         self.last_check_time = None  # when the watchdog last ran (a stall shows as a gap)
+        self.checks_on_time = False  # the last check came within ON_TIME_PERIODS of the one before
         self.enabled = enabled
 
     def configure(self, config: ControllerConfig, settings: SupervisorSettings) -> None:
@@ -220,9 +225,11 @@ class Supervisor:
         """
         Check input freshness; in a fault, keep the safe command flowing.
 
-        Staleness must be seen on two checks in a row (one watchdog period apart): after a
-        stall of this process the executor may run the watchdog before the inputs that
-        queued up meanwhile, and a live input must not be taken for a dead one.
+        A stale input latches on the first check that sees it when the previous check came
+        on time (real time), so a dead input latches within its timeout + one watchdog
+        period. After a gap (a stall of this process), or in lockstep, staleness must be
+        seen on two checks in a row: the executor may run the watchdog before the inputs
+        that queued up meanwhile, and a live input must not be taken for a dead one.
 
         :returns: the commands to publish
         """
@@ -402,9 +409,17 @@ class Supervisor:
         return ''
 
     def _stalled(self):
-        """Real time: how long this process went without a watchdog check, if too long."""
+        """
+        Real time: how long this process went without a watchdog check, if too long.
+
+        Also notes whether this check came on time (``checks_on_time``).
+        """
         reason = self._stall_seen()
-        self.last_check_time = self.clock()
+        now = self.clock()
+        self.checks_on_time = not self.settings.lockstep and \
+            self.last_check_time is not None and \
+            now - self.last_check_time <= ON_TIME_PERIODS * self.settings.watchdog_period
+        self.last_check_time = now
         return reason
 
     def _stall_seen(self):
@@ -437,7 +452,7 @@ class Supervisor:
                 self._try_compute(out)
             return
         reason = self._stale()
-        if reason and not self.fault and not self.stale_seen:
+        if reason and not self.fault and not self.stale_seen and not self.checks_on_time:
             self.stale_seen = True
             return
         self.stale_seen = bool(reason)

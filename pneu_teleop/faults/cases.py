@@ -236,7 +236,8 @@ def _stamp_before(record, received_ns):
 
 
 def _no_safe_between(record, start_ns, end_ns):
-    window = [c for c in record.commands if start_ns <= c.received <= end_ns]
+    # by the send time: a stalled recorder receives the commands of its stall only later
+    window = [c for c in record.commands if start_ns <= (c.published or c.received) <= end_ns]
     safe = sum(1 for c in window if c.value == 0.0)
     return Verdict('no safe command: the loop went on', bool(window) and safe == 0,
                    f'{safe} of {len(window)} commands safe')

@@ -20,8 +20,8 @@ import time
 
 from pneu_teleop.core.config import with_overrides
 from pneu_teleop.graph_hosts import LocalLayout
-from pneu_teleop.graph_run import MODULES, Observer, RECORDER_MODULE, wait_for, \
-    write_parameter_file
+from pneu_teleop.graph_run import GraphError, MODULES, Observer, RECORDER_MODULE, \
+    wait_for, write_parameter_file
 from pneu_teleop.processes import clean_shared_memory, stop_processes
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -81,6 +81,9 @@ class FaultGraph:
         self.diagnostics_seen = {}  # node -> when (monotonic) its newest status arrived
         from diagnostic_msgs.msg import DiagnosticArray
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_levels, 10)
+        from std_srvs.srv import SetBool, Trigger
+        self.clients = {name: self.node.create_client(kind, name) for name, kind in
+                        (('/controller/reset_fault', Trigger), ('/controller/enable', SetBool))}
         self.processes = {}
         self.closed = None  # the exit codes, once closed
         self.deaths = {}
@@ -200,15 +203,28 @@ class FaultGraph:
         self.deaths.pop(name, None)
         self._start(name, '.restarted', parameters)
 
-    def _call(self, service_type, name, request, timeout=10.0):
-        client = self.node.create_client(service_type, name)
-        try:
-            self.wait(lambda: client.service_is_ready(), timeout, f'the service {name}')
+    def _call(self, service_type, name, request, timeout=15.0, attempts=3):
+        """
+        Call a service of the graph as an operator does: again if no answer comes.
+
+        The clients live as long as the graph: one made after a long stall of the server is
+        ready on this side before the woken server has matched it, and its answer can be
+        lost (a 2 s SIGSTOP of the controller once delayed a new client's answer 13 s).
+        """
+        client = self.clients.get(name)
+        if client is None:
+            client = self.clients[name] = self.node.create_client(service_type, name)
+        self.wait(lambda: client.service_is_ready(), timeout, f'the service {name}')
+        for attempt in range(1, attempts + 1):
             future = client.call_async(request)
-            self.wait(future.done, timeout, f'the answer of {name}')
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+            try:
+                self.wait(future.done, timeout / attempts,
+                          f'the answer of {name} (try {attempt} of {attempts})')
+                return future.result()
+            except GraphError:
+                client.remove_pending_request(future)
+                if attempt == attempts:
+                    raise
 
     def reset_fault(self):
         """Call ``/controller/reset_fault``; return the response."""
