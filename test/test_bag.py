@@ -3,7 +3,8 @@ Bags without a graph: the layout, round trips, recovery of every truncation, off
 
 - The writer's bag opens with the ``mcap`` reader, ``mcap_ros2`` and ``rosbags``; every
   message comes back byte for byte; counts agree in ``metadata.yaml``, the MCAP statistics
-  and a linear scan.
+  and a linear scan. Its packed chunk indexes (the recorder's memory) leave the file byte
+  for byte as ``mcap``'s own writer makes it.
 - A file cut at any byte (a recorder killed at any moment, before its first flush too)
   recovers into a valid bag whose messages are an exact prefix of those written, holding at
   least every chunk flushed before the cut.
@@ -19,10 +20,12 @@ import random
 import time
 
 from mcap.reader import make_reader
+from mcap.writer import Writer
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.analysis import analyze
+from pneu_teleop.bag.packed_index import pack_chunk_indexes
 from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.bag.recover import recover
 from pneu_teleop.bag.writer import BagWriter
@@ -118,6 +121,40 @@ def test_a_bag_is_never_overwritten(tmp_path):
     (tmp_path / 'bag').mkdir()
     with pytest.raises(bag_format.BagExistsError, match='never overwritten'):
         BagWriter(tmp_path / 'bag')
+
+
+def _mcap_file(path, packed, chunks):
+    """Write `chunks` chunks of 6 messages with an mcap Writer; return the file's bytes."""
+    with open(path, 'wb') as stream:
+        writer = Writer(stream)
+        store = pack_chunk_indexes(writer) if packed else None
+        writer.start(profile='ros2', library='test')
+        schema = writer.register_schema(name='a/msg/B', encoding='ros2msg', data=b'')
+        channels = [writer.register_channel(topic=f'/t{i}', message_encoding='cdr',
+                                            schema_id=schema) for i in range(6)]
+        for chunk in range(chunks):
+            for k, channel in enumerate(channels):
+                stamp = (chunk * 6 + k) * T_NS
+                writer.add_message(channel_id=channel, log_time=stamp, data=bytes([k]) * 9,
+                                   publish_time=stamp, sequence=chunk)
+            writer._Writer__finalize_chunk()  # what BagWriter.flush does after each period
+        if store is not None:
+            assert len(store) == chunks
+        writer.finish()
+    return path.read_bytes()
+
+
+def test_packed_chunk_indexes_write_the_same_file_byte_for_byte(tmp_path):
+    """The recorder's packed chunk indexes change its memory, never the file."""
+    plain = _mcap_file(tmp_path / 'plain.mcap', False, 40)
+    assert _mcap_file(tmp_path / 'packed.mcap', True, 40) == plain
+    with open(tmp_path / 'packed.mcap', 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert len(summary.chunk_indexes) == 40
+    writer, _ = write_synthetic(tmp_path / 'bag', 30, flush_every=10)
+    assert len(writer.chunk_indexes) == 3
+    with pytest.raises(ValueError, match='needs a fresh mcap Writer'):
+        pack_chunk_indexes(writer._writer)
 
 
 def test_every_truncation_recovers_an_exact_prefix(tmp_path):

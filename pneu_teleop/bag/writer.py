@@ -15,6 +15,7 @@ import pathlib
 
 from mcap.writer import CompressionType, Writer
 from pneu_teleop.bag import format as bag_format
+from pneu_teleop.bag.packed_index import pack_chunk_indexes
 
 COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
                 'lz4': CompressionType.LZ4}
@@ -45,6 +46,8 @@ class BagWriter:
                 from error
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=COMPRESSIONS[compression])
+        # a chunk every flush_period: their indexes are the one thing that grows
+        self.chunk_indexes = pack_chunk_indexes(self._writer)
         self._writer.start(profile=bag_format.PROFILE,
                            library=f'pneu_teleop {bag_format.package_version()}')
         self._stream.flush()  # the header is on disk before any message can be
