@@ -516,6 +516,24 @@ def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
         assert process.wait(timeout=20) == 0
 
 
+def test_start_up_objects_are_frozen_out_of_the_full_collections():
+    """The loop's full GC walks only what it made since start-up, not the ~40k modules' objects."""
+    import gc
+    from pneu_teleop.nodes.lifecycle import freeze_start_up_objects
+    start_up = SimpleNamespace(made='before the spin')  # tracked by the collector
+    assert gc.is_tracked(start_up)
+    try:
+        frozen = freeze_start_up_objects()
+        assert frozen == gc.get_freeze_count() > 1000
+        assert not any(o is start_up for o in gc.get_objects(generation=2))
+        made_later = SimpleNamespace(made='in the loop')
+        gc.collect()
+        assert any(o is made_later for o in gc.get_objects(generation=2))
+    finally:
+        gc.unfreeze()
+    assert any(o is start_up for o in gc.get_objects(generation=2))
+
+
 def test_plant_delay_is_settable_live_at_a_sample_boundary(context):
     node = PlantSimulatorNode(context=context, parameter_overrides=overrides(
         delay_steps=20, lockstep=True))

@@ -5,6 +5,7 @@ Init, executor and priority, spin, the safe outputs on the way out, a bounded te
 """
 
 import faulthandler
+import gc
 import os
 import signal
 import sys
@@ -66,6 +67,23 @@ def apply_realtime_priority(priority, logger):
     return True
 
 
+def freeze_start_up_objects():
+    """
+    Move every object alive after start-up out of the cyclic garbage collector's reach.
+
+    A full collection walks every tracked object: about 21 ms for the ~40,000 of a node
+    process (its modules, rclpy, the message types), a pause in the 1 kHz loop that the
+    controller's stall rule, rightly, takes for a stall past 50 ms now and then. Frozen, a
+    full collection walks only what the loop made since (the messages are freed by their
+    reference counts), well under a millisecond.
+
+    :returns: how many objects were frozen
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def _threads():
     """Return the ids of this process's threads, the calling one first."""
     own = threading.get_native_id()
@@ -113,6 +131,7 @@ def run_nodes(factories, args=None, bus=None):
             executor.add_node(node)
         if bus is not None:
             bus.attach(executor)
+        freeze_start_up_objects()
         while not stop.done():
             # with no timeout, this rclpy's EventsExecutor blocks and runs no callback
             executor.spin_until_future_complete(stop, timeout_sec=1.0)
