@@ -497,7 +497,7 @@ def test_loop_statistics_are_exact_to_half_a_microsecond_and_slide():
 
 
 def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
-    """SCHED_FIFO on every thread, the middleware's included (issue: samples lost under load)."""
+    """SCHED_FIFO on every thread, the middleware's (samples lost under load); dds.asyn below."""
     import os
     import signal
     from _waiting import log_says
@@ -511,6 +511,13 @@ def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
         threads = [int(t) for t in os.listdir(f'/proc/{process.pid}/task')]
         assert len(threads) > 1  # the middleware's threads exist by then
         assert all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in threads)
+        names = {t: pathlib.Path(f'/proc/{process.pid}/task/{t}/comm').read_text().strip()
+                 for t in threads}
+        priorities = {t: os.sched_getparam(t).sched_priority for t in threads}
+        spinning = [t for t in threads if names[t].startswith('dds.asyn')]
+        assert spinning  # Fast DDS's asynchronous writer: one below, so a holder preempts it
+        assert all(priorities[t] == (9 if t in spinning else 10) for t in threads), \
+            {names[t]: priorities[t] for t in threads}
     finally:
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=20) == 0

@@ -7,6 +7,7 @@ Init, executor and priority, spin, the safe outputs on the way out, a bounded te
 import faulthandler
 import gc
 import os
+import pathlib
 import signal
 import sys
 import threading
@@ -20,6 +21,8 @@ from rclpy.task import Future
 
 # seconds a node's teardown may take after its safe output is published
 TEARDOWN_LIMIT = 3.0
+# threads that spin rather than block on a lock: one SCHED_FIFO priority below the loop
+BELOW_THE_LOOP = ('dds.asyn',)
 
 
 def make_executor(kind, context=None):
@@ -47,6 +50,13 @@ def apply_realtime_priority(priority, logger):
     later, inherit it from this one. A starved receive thread would lose samples of a
     reliable topic once the writer's history wraps.
 
+    Fast DDS's asynchronous writer thread (``dds.asyn``: reliable resends, discovery) runs
+    one priority lower (:data:`BELOW_THE_LOOP`): when it cannot take a writer's lock it
+    retries at once, without blocking, and at the loop's own priority it kept the lock's
+    holder off both cores (the controller's and the plant's spinning together: 16 minutes
+    of a fuzz case, the loop threads got 1.5 % of a core). One priority lower, the holder
+    preempts it and releases the lock.
+
     :param priority: 1-99, or 0 to leave scheduling alone
     :param logger: where to warn when it is not permitted
     :returns: True when applied
@@ -56,7 +66,8 @@ def apply_realtime_priority(priority, logger):
     try:
         for thread in _threads():
             try:
-                os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
+                os.sched_setscheduler(thread, os.SCHED_FIFO,
+                                      os.sched_param(thread_priority(thread, priority)))
             except ProcessLookupError:
                 continue  # a thread that has ended meanwhile
     except OSError as error:
@@ -65,6 +76,24 @@ def apply_realtime_priority(priority, logger):
         return False
     logger.info(f'running under SCHED_FIFO priority {priority} (every thread)')
     return True
+
+
+def thread_priority(thread, priority):
+    """
+    Return the SCHED_FIFO priority of one of this process's threads.
+
+    :param thread: its id
+    :param priority: the process's ``realtime_priority``
+    :returns: ``priority``, or one lower for a thread named in :data:`BELOW_THE_LOOP`
+    :raises ProcessLookupError: when the thread has ended
+    """
+    try:
+        name = pathlib.Path(f'/proc/self/task/{thread}/comm').read_text().strip()
+    except FileNotFoundError as error:
+        raise ProcessLookupError(thread) from error
+    if name.startswith(BELOW_THE_LOOP):
+        return max(1, priority - 1)
+    return priority
 
 
 def freeze_start_up_objects():
