@@ -195,37 +195,59 @@ def test_messages_decode_with_the_advertised_schema_names(client):
             assert message.status[0].name.startswith('pneu_teleop/')
 
 
-def _rate(client, subscription, since_ns):
-    times = [t for t, _, _ in client.received(subscription) if t >= since_ns]
-    if len(times) < 2:
-        return 0.0
-    return (len(times) - 1) / ((times[-1] - times[0]) * 1e-9)
+def _log_times(client, subscription, since_ns, until_ns):
+    return [t for t, _, _ in client.received(subscription) if since_ns <= t <= until_ns]
+
+
+def _rate(times):
+    return 0.0 if len(times) < 2 else (len(times) - 1) / ((times[-1] - times[0]) * 1e-9)
+
+
+def _within_the_grid(times, rate):
+    """
+    Tell whether receive times obey the Decimator's grid at ``rate`` (core/live_view.py).
+
+    Each due time is at least one period P after the one before, and a message goes out only
+    at or after its due time, less than P after it (else the grid restarts there): so n
+    messages taken from a running stream span more than (n - 2) P. Exact, whatever rate the
+    loaded machine gives.
+    """
+    period_ns = round(1e9 / rate)
+    return len(times) < 2 or (len(times) - 2) * period_ns < times[-1] - times[0]
+
+
+def _received_in(client, ids, since_ns, seconds=2.0):
+    until_ns = since_ns + int(seconds * 1e9)
+    wait_until(lambda: time.time_ns() > until_ns + 200_000_000, seconds + 5, 'the window')
+    return {topic: _log_times(client, i, since_ns, until_ns) for topic, i in ids.items()}
 
 
 def test_rates_follow_view_rate(graph, client):
+    """
+    view_rate caps each topic by the Decimator's grid; 0 forwards every message.
+
+    Guarantees only: at most the rate (exact, by the grid) and, at 0, messages closer than
+    the 100 Hz period (not decimated). The rates are printed, never asserted: they are what
+    the machine gives.
+    """
     watch = graph['watch']
-    ids = client.subscribe([VIEWED_TOPICS['state'], VIEWED_TOPICS['command']])
-    wait_until(lambda: len(client.received(ids['/slave/joint_states'])) > 50, 60, 'states')
-    start = time.time_ns()
-    wait_until(lambda: time.time_ns() - start > 2e9, 5, 'two seconds of messages')
-    default = _rate(client, ids['/slave/joint_states'], start)
-    # the grid sends at most view_rate; the 1 kHz graph gives it every period
-    assert 50.0 <= default <= 100.0 * 1.02, default
+    state, command = VIEWED_TOPICS['state'], VIEWED_TOPICS['command']
+    ids = client.subscribe([state, command])
+    wait_until(lambda: len(client.received(ids[state])) > 50, 60, 'states')
+    default = _received_in(client, ids, time.time_ns())
+    assert len(default[state]) >= 2 and _within_the_grid(default[state], 100.0)
     assert watch.set_parameter('live_view', 'view_rate.state', 0.0).successful
-    full_since = time.time_ns() + 200_000_000
-    wait_until(lambda: time.time_ns() - full_since > 2e9, 5, 'two seconds at full rate')
-    full = _rate(client, ids['/slave/joint_states'], full_since)
-    decimated = _rate(client, ids['/slave/pressure_command'], full_since)
+    full = _received_in(client, ids, time.time_ns() + 1_000_000_000)
+    gaps = [b - a for a, b in zip(full[state], full[state][1:])]
+    assert gaps and min(gaps) < 10_000_000  # closer than 100 Hz allows: every message
+    assert _within_the_grid(full[command], 100.0)  # the command still at its 100 Hz
     assert watch.set_parameter('live_view', 'view_rate.state', 20.0).successful
-    slow_since = time.time_ns() + 200_000_000
-    wait_until(lambda: time.time_ns() - slow_since > 2e9, 5, 'two seconds at 20 Hz')
-    slow = _rate(client, ids['/slave/joint_states'], slow_since)
+    slow = _received_in(client, ids, time.time_ns() + 1_000_000_000)
+    assert len(slow[state]) >= 2 and _within_the_grid(slow[state], 20.0)
     assert watch.set_parameter('live_view', 'view_rate.state', 100.0).successful
-    print(f'\nstate at view_rate 100: {default:.1f} Hz; at 0 (full): {full:.1f} Hz '
-          f'(command, still 100: {decimated:.1f} Hz); at 20: {slow:.1f} Hz')
-    assert full > 3 * 100.0  # every message: the graph's rate, far above the default
-    assert decimated <= 100.0 * 1.02
-    assert 10.0 <= slow <= 20.0 * 1.05
+    print(f'\nstate at view_rate 100: {_rate(default[state]):.1f} Hz; at 0 (full): '
+          f'{_rate(full[state]):.1f} Hz (command, still 100: {_rate(full[command]):.1f} Hz); '
+          f'at 20: {_rate(slow[state]):.1f} Hz')
 
 
 def _values(message):

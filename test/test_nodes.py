@@ -497,7 +497,7 @@ def test_loop_statistics_are_exact_to_half_a_microsecond_and_slide():
 
 
 def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
-    """SCHED_FIFO on every thread, the middleware's (samples lost under load); dds.asyn below."""
+    """SCHED_FIFO on every thread, the middleware's (samples lost under load), but dds.asyn."""
     import os
     import signal
     from _waiting import log_says
@@ -510,14 +510,14 @@ def test_realtime_priority_covers_every_thread_of_the_process(tmp_path):
         wait_until(log_says(log, 'SCHED_FIFO priority 10'), 30.0, 'the priority')
         threads = [int(t) for t in os.listdir(f'/proc/{process.pid}/task')]
         assert len(threads) > 1  # the middleware's threads exist by then
-        assert all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in threads)
         names = {t: pathlib.Path(f'/proc/{process.pid}/task/{t}/comm').read_text().strip()
                  for t in threads}
-        priorities = {t: os.sched_getparam(t).sched_priority for t in threads}
         spinning = [t for t in threads if names[t].startswith('dds.asyn')]
-        assert spinning  # Fast DDS's asynchronous writer: one below, so a holder preempts it
-        assert all(priorities[t] == (9 if t in spinning else 10) for t in threads), \
-            {names[t]: priorities[t] for t in threads}
+        assert spinning  # Fast DDS's asynchronous writer: it spins on a lock, never real time
+        assert all(os.sched_getscheduler(t) == os.SCHED_OTHER for t in spinning)
+        loop = [t for t in threads if t not in spinning]
+        assert all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in loop), names
+        assert all(os.sched_getparam(t).sched_priority == 10 for t in loop)
     finally:
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=20) == 0

@@ -21,8 +21,8 @@ from rclpy.task import Future
 
 # seconds a node's teardown may take after its safe output is published
 TEARDOWN_LIMIT = 3.0
-# threads that spin rather than block on a lock: one SCHED_FIFO priority below the loop
-BELOW_THE_LOOP = ('dds.asyn',)
+# threads that spin rather than block on a lock: never under SCHED_FIFO
+OFF_THE_LOOP = ('dds.asyn',)
 
 
 def make_executor(kind, context=None):
@@ -50,12 +50,15 @@ def apply_realtime_priority(priority, logger):
     later, inherit it from this one. A starved receive thread would lose samples of a
     reliable topic once the writer's history wraps.
 
-    Fast DDS's asynchronous writer thread (``dds.asyn``: reliable resends, discovery) runs
-    one priority lower (:data:`BELOW_THE_LOOP`): when it cannot take a writer's lock it
-    retries at once, without blocking, and at the loop's own priority it kept the lock's
-    holder off both cores (the controller's and the plant's spinning together: 16 minutes
-    of a fuzz case, the loop threads got 1.5 % of a core). One priority lower, the holder
-    preempts it and releases the lock.
+    Fast DDS's asynchronous writer thread (``dds.asyn``: resends of reliable writers,
+    discovery) stays under normal scheduling (:data:`OFF_THE_LOOP`): when it cannot take a
+    writer's lock it retries at once, without blocking. At the loop's priority the
+    controller's and the plant's kept the lock holders off both cores for 16 minutes of a
+    fuzz case (the loop threads got 1.5 % of a core). One priority lower, a live-view test
+    run still showed the actuator's watchdog tripping for exactly 50 ms every 1 to 3 s: the
+    kernel's real-time throttling (95 % of each second), which a real-time thread that spins
+    sets off for every real-time thread of its core. Under normal scheduling a spin costs
+    the other normal processes a share, never the loop.
 
     :param priority: 1-99, or 0 to leave scheduling alone
     :param logger: where to warn when it is not permitted
@@ -66,34 +69,33 @@ def apply_realtime_priority(priority, logger):
     try:
         for thread in _threads():
             try:
-                os.sched_setscheduler(thread, os.SCHED_FIFO,
-                                      os.sched_param(thread_priority(thread, priority)))
+                if _off_the_loop(thread):
+                    continue
+                os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
             except ProcessLookupError:
                 continue  # a thread that has ended meanwhile
     except OSError as error:
         logger.warning(f'realtime_priority {priority}: not permitted ({error.strerror}); '
                        f'running with normal scheduling')
         return False
-    logger.info(f'running under SCHED_FIFO priority {priority} (every thread)')
+    logger.info(f'running under SCHED_FIFO priority {priority} (every thread but '
+                f'{", ".join(OFF_THE_LOOP)})')
     return True
 
 
-def thread_priority(thread, priority):
+def _off_the_loop(thread):
     """
-    Return the SCHED_FIFO priority of one of this process's threads.
+    Tell whether a thread of this process stays under normal scheduling.
 
     :param thread: its id
-    :param priority: the process's ``realtime_priority``
-    :returns: ``priority``, or one lower for a thread named in :data:`BELOW_THE_LOOP`
+    :returns: True for a thread named in :data:`OFF_THE_LOOP`
     :raises ProcessLookupError: when the thread has ended
     """
     try:
         name = pathlib.Path(f'/proc/self/task/{thread}/comm').read_text().strip()
     except FileNotFoundError as error:
         raise ProcessLookupError(thread) from error
-    if name.startswith(BELOW_THE_LOOP):
-        return max(1, priority - 1)
-    return priority
+    return name.startswith(OFF_THE_LOOP)
 
 
 def freeze_start_up_objects():
