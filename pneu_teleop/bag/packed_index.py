@@ -2,10 +2,10 @@
 The MCAP writer's chunk indexes, kept serialized while a bag is recorded.
 
 ``mcap.writer.Writer`` keeps one ``ChunkIndex`` object per chunk until ``finish`` writes them
-into the summary: about 900 bytes each here (a dataclass and its dict of message-index
+into the summary: about 850 bytes each here (a dataclass and its dict of message-index
 offsets). The recorder closes a chunk every ``flush_period`` (20 a second by default), so a
 10-minute recording grew by about 10 MB for its index alone. Kept as their serialized
-records (about 150 bytes each: exactly what the summary will hold) they take a sixth of
+records (145 bytes each with 6 channels: exactly what the summary will hold) they take a sixth of
 that, and ``finish`` reads them back one at a time: the file is byte for byte the same.
 """
 
@@ -39,10 +39,6 @@ class PackedChunkIndexes:
         for _ in range(self._count):
             stream.read(RECORD_HEADER)
             yield ChunkIndex.read(stream)
-
-    def packed_bytes(self) -> int:
-        """Return the bytes the packed indexes take (a benchmark figure)."""
-        return len(self._records)
 
 
 def pack_chunk_indexes(writer) -> PackedChunkIndexes:
