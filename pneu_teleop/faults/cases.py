@@ -336,10 +336,12 @@ def fuzz(case, seconds, rate=2000.0):
     return verdicts
 
 
+# what counts the fuzzer's messages alone: not the plant's overridden_commands, which also
+# counts every genuine command that comes for a sample its watchdog already vented (a run
+# counted 3,346 for 3,255 sent, after a trip)
 REJECTION_KEYS = {
     'controller': ('rejected_inputs',),
-    'plant_simulator': ('rejected_inputs', 'unmatched_commands', 'duplicate_commands',
-                        'overridden_commands'),
+    'plant_simulator': ('rejected_inputs', 'unmatched_commands', 'duplicate_commands'),
     'force_reflector': ('rejected_inputs',),
     'master_reference': ('rejected_inputs',),
 }

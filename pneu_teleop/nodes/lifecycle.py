@@ -54,11 +54,11 @@ def apply_realtime_priority(priority, logger):
     discovery) stays under normal scheduling (:data:`OFF_THE_LOOP`): when it cannot take a
     writer's lock it retries at once, without blocking. At the loop's priority the
     controller's and the plant's kept the lock holders off both cores for 16 minutes of a
-    fuzz case (the loop threads got 1.5 % of a core). One priority lower, a live-view test
-    run still showed the actuator's watchdog tripping for exactly 50 ms every 1 to 3 s: the
-    kernel's real-time throttling (95 % of each second), which a real-time thread that spins
-    sets off for every real-time thread of its core. Under normal scheduling a spin costs
-    the other normal processes a share, never the loop.
+    fuzz case (the loop threads got 1.5 % of a core). One priority lower the holder preempts
+    it, but a spin that lasts would still use up the real-time bandwidth and set off the
+    kernel's real-time throttling (50 ms of each second) for every real-time thread of its
+    core. Under normal scheduling a spin costs the other normal processes a share, never the
+    loop.
 
     :param priority: 1-99, or 0 to leave scheduling alone
     :param logger: where to warn when it is not permitted
