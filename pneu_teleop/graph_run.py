@@ -48,6 +48,9 @@ VIEW_MODULE = 'pneu_teleop.nodes.live_view'
 LOCKSTEP_SLOWDOWN = 20
 # after the run, wait past one /diagnostics period (1 s), so every node's last figures arrive
 LAST_DIAGNOSTICS_S = 1.2
+# lockstep: seconds for the streams to complete after the last command (a lost sample is
+# repaired on the writer's next heartbeat, every 3 s by Fast DDS's default)
+REPAIR_S = 10.0
 
 
 class GraphError(RuntimeError):
@@ -90,6 +93,7 @@ class Observer:
         self.forces = self.samples.forces
         self.command_log = []
         self.diagnostics = {}
+        self.lean = lean
         node = self.node
         self.state_subscription = None
         self.ready_since = None
@@ -139,6 +143,25 @@ class Observer:
         else:
             self.ready_since = None
         return False
+
+    def reached(self, last_stamp):
+        """
+        Tell whether every stream the run is scored on has its sample at ``last_stamp``.
+
+        Reliable readers deliver in order: a sample lost on the way holds the later ones back
+        until the writer repairs it, on its next heartbeat (seconds, at the end of a run). So
+        the last command alone does not mean the estimates and windows before it are here.
+
+        :param last_stamp: the stamp of the run's last sample (ns)
+        :returns: True when the state, the command and (unless lean) the estimate and the
+            reference window have reached it
+        """
+        streams = [self.states, self.commands]
+        if not self.lean:
+            streams.append(self.estimates)
+            if not self.references or max(r[0] for r in self.references[-2:]) < last_stamp:
+                return False
+        return all(stream and max(stream) >= last_stamp for stream in streams)
 
     def _on_state(self, data):
         decoded = self.state_codec.decode(data)
@@ -301,6 +324,8 @@ def _observe(executor, processes, work, observer, scenario, lockstep, duration,
                 max(observer.commands) >= (samples - 1) * period_ns
         wait_for(executor, processes, work, finished,
                  startup_timeout + LOCKSTEP_SLOWDOWN * duration, f'{samples} lockstep samples')
+        wait_for(executor, processes, work, lambda: observer.reached((samples - 1) * period_ns),
+                 REPAIR_S, 'the last sample of every stream')
     else:
         end = time.monotonic() + duration
         wait_for(executor, processes, work, lambda: layout.check() or time.monotonic() >= end,

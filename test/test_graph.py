@@ -87,9 +87,34 @@ def _cmdline(pid):
         return ''
 
 
+# one sample period of the paper scenarios (1 ms), in ns
+T_NS = 1_000_000
+
 # composed: in-process delivery (the default) and through the middleware (intra_process off)
 LAYOUTS = {'processes': (False, True), 'composed': (True, True),
            'composed-middleware': (True, False)}
+
+
+def test_a_lockstep_run_ends_when_every_scored_stream_has_its_last_sample(context):
+    """The last command is not the end: a repair may still hold the estimates back."""
+    last = 2 * T_NS
+    observer = Observer(context, lockstep=True)
+    lean = Observer(context, lean=True, lockstep=True)
+    try:
+        for watched in (observer, lean):
+            watched.states.update({0: (), T_NS: (), last: ()})
+            watched.commands.update({0: 0.0, T_NS: 0.0, last: 0.0})
+        assert lean.reached(last)  # a recorded run: the bag is scored, not the observer
+        observer.estimates.update({0: 0.0, T_NS: 0.0})
+        observer.references.append((last, [0.0]))
+        assert not observer.reached(last)  # the last estimate is still held back
+        observer.estimates[last] = 0.0
+        assert observer.reached(last)
+        observer.references.clear()
+        assert not observer.reached(last)  # nor may the last reference window be missing
+    finally:
+        observer.node.destroy_node()
+        lean.node.destroy_node()
 
 
 @pytest.mark.parametrize('layout', LAYOUTS)

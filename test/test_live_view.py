@@ -310,6 +310,44 @@ def test_reset_fault_and_enable_are_called_through_the_panel(client):
     assert enable.success
 
 
+class _LosingClient:
+    """A service client whose first ``lost`` requests are never answered."""
+
+    srv_name = '/controller/enable'
+
+    def __init__(self, lost):
+        from rclpy.task import Future
+        self.lost, self.sent, self.withdrawn = lost, [], []
+        self.future_class = Future
+
+    def wait_for_service(self, timeout_sec):
+        return True
+
+    def call_async(self, request):
+        future = self.future_class()
+        self.sent.append(request)
+        if len(self.sent) > self.lost:
+            future.set_result(f'answer to {request}')
+        return future
+
+    def remove_pending_request(self, future):
+        self.withdrawn.append(future)
+
+
+def test_an_unanswered_request_is_sent_once_more_then_fails_naming_the_service():
+    """The bridge's call: one lost answer is retried; two are a CallError, none left pending."""
+    from pneu_teleop.nodes.live_view_bridge import CALL_ATTEMPTS, CallError, NodeBridge
+    bridge = NodeBridge.__new__(NodeBridge)  # the call alone: no node, no server
+    bridge.config = type('Config', (), {'call_timeout': 0.05})()
+    once = _LosingClient(lost=1)
+    assert bridge.call(once, 'enable') == 'answer to enable'
+    assert once.sent == ['enable', 'enable'] and len(once.withdrawn) == 1
+    never = _LosingClient(lost=CALL_ATTEMPTS)
+    with pytest.raises(CallError, match='/controller/enable: no answer within 0.05 s, 2 times'):
+        bridge.call(never, 'enable')
+    assert len(never.sent) == len(never.withdrawn) == CALL_ATTEMPTS == 2
+
+
 def test_service_definitions_match_rclpy():
     names = {'bool': 'boolean', 'string': 'string'}
     for type_name, texts in SERVICE_DEFINITIONS.items():

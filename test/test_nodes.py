@@ -541,6 +541,75 @@ def test_start_up_objects_are_frozen_out_of_the_full_collections():
     assert any(o is start_up for o in gc.get_objects(generation=2))
 
 
+class _Acknowledging:
+    """A publisher whose readers take ``cost`` seconds of a fake clock to acknowledge."""
+
+    def __init__(self, clock, cost, acknowledges=True):
+        self.clock, self.cost, self.acknowledges = clock, cost, acknowledges
+        self.timeouts = []
+
+    def wait_for_all_acked(self, timeout):
+        self.timeouts.append(timeout.nanoseconds)
+        self.clock[0] += min(self.cost, timeout.nanoseconds * 1e-9)
+        return self.acknowledges and self.cost * 1e9 <= timeout.nanoseconds
+
+
+def test_outputs_are_acknowledged_within_one_limit_for_every_node():
+    """acknowledge_outputs: each publisher is given what is left of one shared limit."""
+    from pneu_teleop.nodes.lifecycle import acknowledge_outputs
+    clock = [0.0]
+    first, second, third = (_Acknowledging(clock, 0.25) for _ in range(3))
+    nodes = [SimpleNamespace(publishers=[first, second]), SimpleNamespace(publishers=[third])]
+    assert acknowledge_outputs(nodes, limit=1.0, clock=lambda: clock[0])
+    assert first.timeouts + second.timeouts + third.timeouts == [1e9, 0.75e9, 0.5e9]
+    # a reader that never acknowledges (its process stopped): the others are still asked
+    clock[0] = 0.0
+    stuck, after = _Acknowledging(clock, 0.5, acknowledges=False), _Acknowledging(clock, 0.1)
+    assert not acknowledge_outputs([SimpleNamespace(publishers=[stuck, after])], limit=1.0,
+                                   clock=lambda: clock[0])
+    assert stuck.timeouts == [1e9] and after.timeouts == [0.5e9]
+    # the limit used up: no publisher is given a negative timeout (rclpy: wait for good)
+    clock[0] = 0.0
+    slow, starved = _Acknowledging(clock, 2.0), _Acknowledging(clock, 0.0)
+    assert not acknowledge_outputs([SimpleNamespace(publishers=[slow, starved])], limit=1.0,
+                                   clock=lambda: clock[0])
+    assert slow.timeouts == [1e9] and starved.timeouts == []
+
+
+def test_a_matched_reliable_reader_acknowledges_the_outputs(context):
+    """The real rclpy call: what a live reliable reader has taken counts as acknowledged."""
+    from pneu_teleop.nodes.lifecycle import acknowledge_outputs
+    node = rclpy.create_node('acknowledging', context=context)
+    try:
+        publisher = node.create_publisher(FluidPressure, '/acknowledging', 10)
+        node.create_subscription(FluidPressure, '/acknowledging', lambda message: None, 10)
+        wait_until(lambda: publisher.get_subscription_count() == 1, 10.0, 'the match')
+        for _ in range(5):
+            publisher.publish(FluidPressure(fluid_pressure=1.0))
+        assert acknowledge_outputs([node], limit=5.0)
+    finally:
+        node.destroy_node()
+
+
+def test_diagnostics_report_the_readers_each_output_writer_matched(context):
+    """matched_subscribers: the writer's side of the match, per output (not /rosout & co)."""
+    node = ControllerNode(context=context, parameter_overrides=overrides(lockstep=True))
+    reader = rclpy.create_node('reads_the_commands', context=context)
+    try:
+        values = node.middleware_values()
+        assert values[f'matched_subscribers {TOPICS["command"]}'] == 0
+        assert values[f'matched_subscribers {TOPICS["estimate"]}'] == 0
+        assert not any(topic in key for key in values
+                       for topic in ('/rosout', '/parameter_events', '/diagnostics'))
+        reader.create_subscription(FluidPressure, TOPICS['command'], lambda message: None, 10)
+        wait_until(lambda: node.middleware_values()[
+            f'matched_subscribers {TOPICS["command"]}'] == 1, 10.0, 'the match on the writer side')
+        assert node.middleware_values()[f'matched_subscribers {TOPICS["estimate"]}'] == 0
+    finally:
+        reader.destroy_node()
+        node.destroy_node()
+
+
 def test_plant_delay_is_settable_live_at_a_sample_boundary(context):
     node = PlantSimulatorNode(context=context, parameter_overrides=overrides(
         delay_steps=20, lockstep=True))

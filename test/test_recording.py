@@ -200,11 +200,13 @@ def test_replaying_a_bag_into_a_controller_re_runs_it(lockstep_bag, tmp_path):
     executor.add_node(watcher.node)
     replay = None
     try:
-        # the watcher matched to the controller's commands before the first state goes out
-        # (volatile: an answer published before the match is never delivered to it)
-        commands = watcher.recorded[0]
-        wait_for(executor, {'controller': controller}, tmp_path,
-                 lambda: commands.get_publisher_count() > 0, 60.0, 'the controller matched')
+        # the watcher and the recorder matched by the controller's command writer before the
+        # first state goes out (volatile: an answer published before the match is never
+        # delivered; a reader's own match, get_publisher_count, can come first)
+        matched = f'matched_subscribers {TOPICS["command"]}'
+        wait_for(executor, {'controller': controller, 'recorder': recorder}, tmp_path,
+                 lambda: watcher.diagnostics.get('controller', {}).get(matched, 0) >= 2, 60.0,
+                 'the controller to match the watcher and the recorder')
         replay = start_process(
             [sys.executable, '-m', 'pneu_teleop', 'replay', str(bag), '--rate', '1.0',
              '--topics', TOPICS['reference'], TOPICS['state'], '--wait-for-subscribers', '1',

@@ -490,7 +490,8 @@ LIVE_VIEW_PARAMS = (
        'What the Parameters panel lists (as /node.name; any parameter of nodes can still '
        'be got and set by name); empty: every parameter of every node', read_only=True),
     _p('call_timeout', DOUBLE, 2.0, 's',
-       'Longest wait for a node to answer a parameter or service request', **_POSITIVE),
+       'Longest wait for a node to answer a parameter or service request (each of two tries)',
+       **_POSITIVE),
     _p('graph_period', DOUBLE, 2.0, 's', 'How often the connection graph is refreshed',
        low=0.1, high=60.0),
 )

@@ -11,9 +11,11 @@ import pathlib
 import signal
 import sys
 import threading
+import time
 
 from pneu_teleop.core.errors import ConfigError
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
     SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
@@ -21,6 +23,8 @@ from rclpy.task import Future
 
 # seconds a node's teardown may take after its safe output is published
 TEARDOWN_LIMIT = 3.0
+# seconds the nodes of a process wait, together, for their outputs to be acknowledged
+ACKNOWLEDGE_LIMIT = 1.0
 # threads that spin rather than block on a lock: never under SCHED_FIFO
 OFF_THE_LOOP = ('dds.asyn',)
 
@@ -115,6 +119,31 @@ def freeze_start_up_objects():
     return gc.get_freeze_count()
 
 
+def acknowledge_outputs(nodes, limit=ACKNOWLEDGE_LIMIT, clock=time.monotonic):
+    """
+    Wait, within one bounded time, until every reliable output of the nodes is acknowledged.
+
+    A reader that lost a sample receives it again only when the writer repairs it (on the
+    writer's next heartbeat), and a writer destroyed first never does: a recorder or a run
+    observer still running would lose the last samples before the end. A reader that does
+    not acknowledge (its process stopped) costs at most the limit.
+
+    :param nodes: the process's nodes
+    :param limit: seconds for all of them together
+    :param clock: the monotonic clock (seconds)
+    :returns: True when every output was acknowledged within the limit
+    """
+    deadline = clock() + limit
+    acknowledged = True
+    for publisher in [publisher for node in nodes for publisher in node.publishers]:
+        remaining = deadline - clock()
+        if remaining <= 0:  # a negative timeout would wait for good
+            return False
+        acknowledged = publisher.wait_for_all_acked(Duration(seconds=remaining)) and \
+            acknowledged
+    return acknowledged
+
+
 def _threads():
     """Return the ids of this process's threads, the calling one first."""
     own = threading.get_native_id()
@@ -127,7 +156,8 @@ def run_nodes(factories, args=None, bus=None):
     Run nodes in this process with one executor: the Jazzy life cycle.
 
     ``rclpy.init``, create, spin; SIGINT or SIGTERM (or an external shutdown) ends the spin;
-    then each node's :meth:`TeleopNode.on_shutdown` publishes its safe output, the nodes are
+    then each node's :meth:`TeleopNode.on_shutdown` publishes its safe output, the outputs
+    are acknowledged (:func:`acknowledge_outputs`), the executor is shut down, the nodes are
     destroyed and ``rclpy.try_shutdown`` runs. rclpy's own signal handlers are not installed,
     so the context is still valid for that last publication; the signals complete a future
     the executor spins on (an exception raised inside a callback of the EventsExecutor would
@@ -178,11 +208,15 @@ def run_nodes(factories, args=None, bus=None):
             node.on_shutdown()
         if bus is not None and executor is not None:
             bus.close()  # the safe outputs went to the middleware; nothing local is left
+        acknowledge_outputs(nodes)
         faulthandler.dump_traceback_later(TEARDOWN_LIMIT, exit=True)
-        for node in nodes:
-            node.destroy_node()
+        # the executor lets go of the entities before they are destroyed (ros2/examples'
+        # order): with the nodes destroyed first, the EventsExecutor's shutdown destroyed
+        # their QoS event handles itself; the one teardown seen past the limit hung there
         if executor is not None:
             executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
     return code

@@ -23,6 +23,11 @@ from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.serialization import deserialize_message, serialize_message
 
 SEPARATOR = '.'
+# a request unanswered within call_timeout is sent again, once: the client sees the server
+# before the server's writer has matched the client's reader, and an answer sent before that
+# is lost. Every request forwarded is idempotent (parameters got, listed or set to the same
+# values; reset_fault; enable with the same value).
+CALL_ATTEMPTS = 2
 _VALUE_FIELDS = {
     ParameterType.PARAMETER_BOOL: 'bool_value',
     ParameterType.PARAMETER_INTEGER: 'integer_value',
@@ -176,17 +181,19 @@ class NodeBridge(ServerListener):
         :param client: the rclpy client
         :param request: the request
         :returns: the response
-        :raises CallError: no server, or no answer within ``call_timeout``
+        :raises CallError: no server, or no answer within ``call_timeout``, twice
         """
         if not client.wait_for_service(timeout_sec=self.config.call_timeout):
             raise CallError(f'{client.srv_name}: no such service (is the node running?)')
-        future = client.call_async(request)
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.config.call_timeout):
+        for _ in range(CALL_ATTEMPTS):
+            future = client.call_async(request)
+            done = threading.Event()
+            future.add_done_callback(lambda _: done.set())
+            if done.wait(self.config.call_timeout):
+                return future.result()
             client.remove_pending_request(future)
-            raise CallError(f'{client.srv_name}: no answer within {self.config.call_timeout} s')
-        return future.result()
+        raise CallError(f'{client.srv_name}: no answer within {self.config.call_timeout} s, '
+                        f'{CALL_ATTEMPTS} times')
 
     def _clients_of(self, node_name):
         clients = self.clients.get(node_name)

@@ -285,13 +285,32 @@ class TeleopNode(Node):
         """
         return DiagnosticStatus.OK, 'running'
 
+    def middleware_values(self):
+        """
+        Return what the middleware does with the node's outputs, per topic.
+
+        ``middleware_publications``: what a local publisher sent to subscribers outside the
+        process. ``matched_subscribers``: the readers the writer has matched. A reader can
+        match a writer on its own side first, and nothing is sent to it before the writer's
+        side matches too.
+
+        :returns: a dict of name -> value
+        """
+        values = {}
+        for local in self.local_publishers:
+            values[f'middleware_publications {local.topic}'] = local.middleware_publications
+        for publisher in self.publishers:
+            if publisher.topic_name not in _INFRASTRUCTURE_TOPICS:
+                values[f'matched_subscribers {publisher.topic_name}'] = \
+                    publisher.get_subscription_count()
+        return values
+
     def _publish_diagnostics(self):
         level, message = self.diagnostic_level()
         status = DiagnosticStatus(level=level, name=f'pneu_teleop/{self.get_name()}',
                                   message=message, hardware_id='pneu_teleop')
         values = self.diagnostic_values()
-        for local in self.local_publishers:  # what went to subscribers outside the process
-            values[f'middleware_publications {local.topic}'] = local.middleware_publications
+        values.update(self.middleware_values())
         status.values = [KeyValue(key=key, value=_format(value)) for key, value in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -310,6 +329,7 @@ class TeleopNode(Node):
 
 
 _CONTROL_TOPICS = frozenset(TOPICS.values())
+_INFRASTRUCTURE_TOPICS = frozenset(('/rosout', '/parameter_events', '/diagnostics'))
 
 
 def _format(value):
