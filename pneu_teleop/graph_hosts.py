@@ -25,7 +25,8 @@ class HostsLayout:
 
     :param link: the :class:`~pneu_teleop.core.link.LinkSpec`
     :param controller_on: ``'slave'`` (the commands stay on the plant's host) or
-        ``'master'`` (they cross the link: its delay adds to the plant's input delay)
+        ``'master'`` (they cross the link: on time while state and command cross it
+        within the line's delay, since the plant applies a command by its stamp)
     :param relay_priority: SCHED_FIFO priority of the relay (0: normal scheduling)
     """
 
