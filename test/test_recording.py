@@ -184,6 +184,11 @@ def test_replaying_a_bag_into_a_controller_re_runs_it(lockstep_bag, tmp_path):
     params = tmp_path / 'params.yaml'
     document = yaml.safe_load(open_bag(bag).scenario_text)
     document.pop('recorder')  # node-specific values would win over the -p below
+    # the replay keeps the recorded timing (log times, when the recorder took each message),
+    # pauses included: one fresh clone's recorder took no state for 1.175 s after sample 1662
+    # while the plant counted on, and the re-run controller, its lockstep_timeout 1 s, took
+    # the replayed pause for stale inputs and latched
+    document['controller']['ros__parameters']['lockstep_timeout'] = 30.0
     params.write_text(yaml.safe_dump(document), encoding='utf-8')
     replayed = tmp_path / 'replayed'
     ros = ['--ros-args', '--params-file', str(params)]
