@@ -182,10 +182,9 @@ class ControllerNode(TeleopNode):
         return response
 
     def on_shutdown(self):
-        """Publish the safe command on the way out, and wait for it to be delivered."""
+        """Publish the safe command on the way out (``run_nodes`` waits for its delivery)."""
         answer = self.supervisor.shutdown_command()
         self._publish(answer.stamp, answer.command, answer.estimate)
-        self.command_pub.wait_for_all_acked(timeout=_duration(0.2))
 
     # diagnostics ------------------------------------------------------------------------
     def diagnostic_values(self):
@@ -231,11 +230,6 @@ class ControllerNode(TeleopNode):
                 f'{self.supervisor.controller.delay_in_use} for more than '
                 f'{self.config.delay_mismatch_time:g} s')
         return DiagnosticStatus.OK, f'{self.config.mode} running'
-
-
-def _duration(seconds):
-    from rclpy.duration import Duration
-    return Duration(seconds=seconds)
 
 
 def main(args=None):
