@@ -242,7 +242,7 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
     if view is not None:
         node_parameters = {**(node_parameters or {}), 'live_view': dict(view)}
     params_file, record = _write_parameters(scenario, work, lockstep, record, extra_parameters,
-                                            node_parameters)
+                                            node_parameters, view is not None)
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     ros_args = ['--ros-args']
@@ -291,12 +291,30 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
     return run
 
 
-def _write_parameters(scenario, work, lockstep, record, extra_parameters, node_parameters):
+def state_readers(scenario, record, view):
+    """
+    Count the readers of the plant's state that must be matched before its sample 0.
+
+    The controller and the run observer; the master (in lockstep for every state, in real
+    time for its first one) unless a device drives it; the recorder and the live view when
+    they run. A count short of one let the plant start before the recorder, which subscribes
+    to the state last, and the bag missed the first samples.
+
+    :param scenario: the :class:`~pneu_teleop.core.config.Scenario`
+    :param record: the run is recorded
+    :param view: the live view runs
+    :returns: the plant's ``wait_for_subscribers``
+    """
+    master = scenario.reference.trajectory != 'device'
+    return 2 + int(master) + int(bool(record)) + int(bool(view))
+
+
+def _write_parameters(scenario, work, lockstep, record, extra_parameters, node_parameters,
+                      view):
     """Write the run's one parameter file; return it and the bag directory (absolute)."""
     params_file = work / 'scenario.yaml'
-    subscribers = (3 if lockstep else 2) + (1 if record else 0)
     extra = {'lockstep': lockstep, 'use_sim_time': lockstep,
-             'wait_for_subscribers': subscribers}
+             'wait_for_subscribers': state_readers(scenario, record, view)}
     extra.update(extra_parameters or {})
     node_parameters = {name: dict(values) for name, values in (node_parameters or {}).items()}
     if record:

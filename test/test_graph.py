@@ -117,6 +117,37 @@ def test_a_lockstep_run_ends_when_every_scored_stream_has_its_last_sample(contex
         lean.node.destroy_node()
 
 
+@pytest.mark.parametrize('lockstep', (False, True))
+def test_the_plant_waits_for_every_reader_of_its_state(context, lockstep):
+    """
+    wait_for_subscribers counts every node that reads the state before sample 0.
+
+    The controller and the master (real time: its first state; lockstep: every state),
+    counted here as the nodes create them; the run observer (its one state subscription, made
+    by ``poll_ready``); then the recorder and the live view when they run. A count one short
+    let the plant start before the recorder (which subscribes to the state last): a CI bag's
+    states began at sequence 329.
+    """
+    from pneu_teleop.graph_run import state_readers
+    from pneu_teleop.nodes.controller import ControllerNode
+    from pneu_teleop.nodes.master_reference import MasterReferenceNode
+    from rclpy.parameter import Parameter
+    overrides = [Parameter('lockstep', value=lockstep), Parameter('use_sim_time', value=lockstep)]
+    nodes = [ControllerNode(context=context, parameter_overrides=overrides),
+             MasterReferenceNode(context=context, parameter_overrides=overrides)]
+    try:
+        readers = nodes[0].count_subscribers('/slave/joint_states') + 1  # and the observer
+        scenario = load_scenario(ROOT / 'config' / 'teleop.yaml')
+        assert readers == 3 == state_readers(scenario, record=None, view=False)
+        assert state_readers(scenario, record='bag', view=False) == 4
+        assert state_readers(scenario, record='bag', view=True) == 5
+        device = with_overrides(scenario, ['master_reference.trajectory=device'])
+        assert state_readers(device, record='bag', view=False) == 3  # no state read
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
 @pytest.mark.parametrize('layout', LAYOUTS)
 @pytest.mark.parametrize('path', PAPER, ids=lambda p: p.stem)
 def test_lockstep_equals_offline_bit_for_bit(tmp_path, path, layout):

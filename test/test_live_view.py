@@ -259,11 +259,45 @@ def _answer(client, request_id):
                                if m.get('id') == request_id], 60, request_id)[0]
 
 
-def test_parameters_get_set_and_a_rejection_with_the_reason(graph, client):
+@pytest.fixture
+def full_rate_viewer(graph):
+    """
+    Another client that follows every control topic at full rate, while a test runs.
+
+    With the bridge's calls answered through the executor, whose thread forwards these
+    messages through the SDK, the panel's calls then went unanswered (two tries of 2 s).
+    """
+    watch = graph['watch']
+    viewer = FoxgloveClient(graph['url'])
+    try:
+        wait_until(lambda: len(viewer.channels) >= len(VIEWED_TOPICS), 10, 'the advertisements')
+        for role in CONTROL:
+            assert watch.set_parameter('live_view', f'view_rate.{role}', 0.0).successful
+        ids = viewer.subscribe([VIEWED_TOPICS[role] for role in CONTROL])
+        wait_until(lambda: all(len(viewer.received(i)) > 500 for i in ids.values()), 60,
+                   'every control topic at full rate')
+        yield viewer
+    finally:
+        for role in CONTROL:
+            watch.set_parameter('live_view', f'view_rate.{role}', 100.0)
+        viewer.close()
+
+
+def _evidence(graph, client):
+    """Gather what a failed panel call leaves: the client's statuses, the nodes' warnings."""
+    lines = [m['message'] for m in client.ops('status')]
+    for name in ('live_view', 'controller'):
+        text = (graph['work'] / f'{name}.log').read_text(errors='replace')
+        lines += [f'{name}: {line}' for line in text.splitlines()
+                  if re.search('warn|fail|error', line, re.IGNORECASE)][-5:]
+    return lines
+
+
+def test_parameters_get_set_and_a_rejection_with_the_reason(graph, client, full_rate_viewer):
     watch = graph['watch']
     client.send({'op': 'getParameters', 'parameterNames': [], 'id': 'panel'})
     panel = _values(_answer(client, 'panel'))
-    assert set(panel) == set(PANEL_PARAMETERS)
+    assert set(panel) == set(PANEL_PARAMETERS), _evidence(graph, client)
     assert panel['/controller.c1'] == 25.0 and panel['/controller.mode'] == \
         'adaptive_predictive'
     # a whole number for a double (as a panel edits it) is set as the double
@@ -292,60 +326,90 @@ def test_parameters_get_set_and_a_rejection_with_the_reason(graph, client):
         assert watch.set_parameter('controller', name, value).successful
 
 
-def _service_response(client, name, call_id, request, response_type):
+def _service_response(graph, client, name, call_id, request, response_type):
     client.call_service(name, call_id, serialize_message(request))
-    payload = wait_until(lambda: client.responses.get(call_id), 60, name)
-    return deserialize_message(payload, response_type)
+
+    def failures():
+        return [m['message'] for m in client.ops('serviceCallFailure')
+                if m.get('callId') == call_id]
+    wait_until(lambda: client.responses.get(call_id) or failures(), 60, name)
+    assert not failures(), (failures(), _evidence(graph, client))
+    return deserialize_message(client.responses[call_id], response_type)
 
 
-def test_reset_fault_and_enable_are_called_through_the_panel(client):
+def test_reset_fault_and_enable_are_called_through_the_panel(graph, client, full_rate_viewer):
     reset = client.services['/controller/reset_fault']
     assert reset['type'] == 'std_srvs/srv/Trigger'
     assert reset['request']['schema'] == SERVICE_DEFINITIONS['std_srvs/srv/Trigger'][0]
-    response = _service_response(client, '/controller/reset_fault', 7, Trigger.Request(),
+    response = _service_response(graph, client, '/controller/reset_fault', 7, Trigger.Request(),
                                  Trigger.Response)
     assert isinstance(response.success, bool) and response.message
-    enable = _service_response(client, '/controller/enable', 8, SetBool.Request(data=True),
+    enable = _service_response(graph, client, '/controller/enable', 8, SetBool.Request(data=True),
                                SetBool.Response)
     assert enable.success
 
 
+class _LosingHandle:
+    """The rcl side of a client whose first ``lost`` requests are never answered."""
+
+    def __init__(self, lost, stale):
+        self.lost, self.sent, self.answers = lost, [], list(stale)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *_):
+        return False
+
+    def send_request(self, request):
+        self.sent.append(request)
+        sequence = len(self.sent)
+        if sequence > self.lost:
+            self.answers.append((sequence, f'answer to {request} #{sequence}'))
+        return sequence
+
+    def take_response(self, response_type):
+        if not self.answers:
+            return None, None
+        sequence, response = self.answers.pop(0)
+        header = type('Header', (), {'request_id': type('Id', (), {
+            'sequence_number': sequence})()})()
+        return header, response
+
+
 class _LosingClient:
-    """A service client whose first ``lost`` requests are never answered."""
+    """A service client (never spun) whose first ``lost`` requests are never answered."""
 
     srv_name = '/controller/enable'
+    srv_type = SetBool
 
-    def __init__(self, lost):
-        from rclpy.task import Future
-        self.lost, self.sent, self.withdrawn = lost, [], []
-        self.future_class = Future
+    def __init__(self, lost, stale=()):
+        self.handle = _LosingHandle(lost, stale)
 
     def wait_for_service(self, timeout_sec):
         return True
 
-    def call_async(self, request):
-        future = self.future_class()
-        self.sent.append(request)
-        if len(self.sent) > self.lost:
-            future.set_result(f'answer to {request}')
-        return future
 
-    def remove_pending_request(self, future):
-        self.withdrawn.append(future)
+def test_an_unanswered_request_is_sent_once_more_then_fails_naming_the_service(context):
+    """
+    The bridge's call: one lost answer is retried; two are a CallError.
 
-
-def test_an_unanswered_request_is_sent_once_more_then_fails_naming_the_service():
-    """The bridge's call: one lost answer is retried; two are a CallError, none left pending."""
+    The caller takes the answer itself (no executor): an answer left from a call given up on
+    (sequence 99 here) is dropped, never returned for this call.
+    """
     from pneu_teleop.nodes.live_view_bridge import CALL_ATTEMPTS, CallError, NodeBridge
     bridge = NodeBridge.__new__(NodeBridge)  # the call alone: no node, no server
     bridge.config = type('Config', (), {'call_timeout': 0.05})()
-    once = _LosingClient(lost=1)
-    assert bridge.call(once, 'enable') == 'answer to enable'
-    assert once.sent == ['enable', 'enable'] and len(once.withdrawn) == 1
+    bridge.node = rclpy.create_node('bridge_call_test', context=context)
+    once = _LosingClient(lost=1, stale=[(99, 'a stale answer')])
     never = _LosingClient(lost=CALL_ATTEMPTS)
+    bridge.call_locks = {once: threading.Lock(), never: threading.Lock()}
+    assert bridge.call(once, 'enable') == 'answer to enable #2'
+    assert once.handle.sent == ['enable', 'enable'] and not once.handle.answers
     with pytest.raises(CallError, match='/controller/enable: no answer within 0.05 s, 2 times'):
         bridge.call(never, 'enable')
-    assert len(never.sent) == len(never.withdrawn) == CALL_ATTEMPTS == 2
+    assert len(never.handle.sent) == CALL_ATTEMPTS == 2
+    bridge.node.destroy_node()
 
 
 def test_service_definitions_match_rclpy():

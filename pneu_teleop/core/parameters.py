@@ -342,8 +342,9 @@ PLANT_PARAMS = (
        'Needle model: rate below which Coulomb friction scales linearly (stiction band)',
        **_POSITIVE),
     _p('wait_for_subscribers', INTEGER, 1, '',
-       'Subscriptions to the state topic required before sample 0 (the controller, plus the '
-       'master in lockstep, plus recorders)', low=0, high=100, read_only=True),
+       'Subscriptions to the state topic required before sample 0 (the controller, the '
+       'master unless a device drives it, run observers, recorders, live views)', low=0,
+       high=100, read_only=True),
     _p('clock_every', INTEGER, 10, 'samples',
        'Lockstep: publish /clock every this many samples (a 1 kHz /clock costs every '
        'sim-time node CPU)', low=1, high=1000, read_only=True),

@@ -155,9 +155,9 @@ class LiveViewNode(TeleopNode):
             if view.decimator.period_ns != (round(1e9 / rate) if rate > 0 else 0):
                 view.decimator.set_rate(rate)
         self.bridge.config = config
-        self.graph_timer.cancel()
-        self.graph_timer = self.create_timer(config.graph_period, self.on_graph,
-                                             clock=self.steady)
+        # the period changed in place: a timer made anew at every change, the old one only
+        # cancelled, stayed with the executor (eight of them, and rclpy warned)
+        self.graph_timer.timer_period_ns = round(config.graph_period * 1e9)
 
     # the connection graph ---------------------------------------------------------------
     def on_graph(self):
@@ -216,9 +216,10 @@ class LiveViewNode(TeleopNode):
         self.server.stop()
 
     def destroy_node(self):
-        """Destroy the intake node (no executor knows it), then this one."""
+        """Destroy the intake and calls nodes (no executor knows them), then this one."""
         self.views.clear()
         self.intake_node.destroy_node()
+        self.bridge.destroy()
         return super().destroy_node()
 
 

@@ -7,17 +7,21 @@ GetParameters, SetParameters) with rclpy clients, so the node's validation decid
 set (an unstable gain) answers the client with the value unchanged and a status message with
 the node's reason. Parameter changes from anywhere (``/parameter_events``) are pushed to the
 clients that subscribed to them. Services (``reset_fault``, ``enable``) are forwarded the same
-way. The SDK calls these methods on its own threads; the calls wait, with ``call_timeout``,
-for the executor (in the node's thread) to deliver the answer.
+way. The SDK calls these methods on its own threads, and the thread that asks takes the answer
+itself, within ``call_timeout``: the clients are on a node that no executor spins. Through
+the executor, an answer waited behind the forwarding loop, whose thread is in the SDK: with a
+client subscribed to every topic at full rate, two calls of 2 s each went unanswered.
 """
 
 import importlib
 import threading
+import time
 
 from foxglove import (
     MessageSchema, Parameter, ParameterType as FoxgloveType, Schema, Service, ServiceSchema)
 from foxglove.websocket import ServerListener, StatusLevel
 from pneu_teleop.interface.topics import NODE_SERVICES, SERVICE_DEFINITIONS
+from pneu_teleop.nodes.raw_intake import intake_node
 from rcl_interfaces.msg import Parameter as RosParameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.serialization import deserialize_message, serialize_message
@@ -28,6 +32,7 @@ SEPARATOR = '.'
 # is lost. Every request forwarded is idempotent (parameters got, listed or set to the same
 # values; reset_fault; enable with the same value).
 CALL_ATTEMPTS = 2
+POLL_S = 0.001  # how often a waiting call looks for its answer
 _VALUE_FIELDS = {
     ParameterType.PARAMETER_BOOL: 'bool_value',
     ParameterType.PARAMETER_INTEGER: 'integer_value',
@@ -151,6 +156,31 @@ def service_schema(type_name):
                          response=part('Response', response))
 
 
+def take_answer(client, sent, deadline):
+    """
+    Take the answer to one of the requests sent, polling until a deadline.
+
+    An answer to another request (one given up on before) is dropped. Requests are
+    idempotent, so the answer to an earlier attempt of this call is as good as the last one's.
+
+    :param client: an rclpy client that no executor spins
+    :param sent: the sequence numbers of this call's requests
+    :param deadline: ``time.monotonic()`` by which to give up
+    :returns: the response, or ``None`` at the deadline
+    """
+    response_type = client.srv_type.Response
+    while True:
+        with client.handle:
+            header, response = client.handle.take_response(response_type)
+        if header is not None:
+            if header.request_id.sequence_number in sent:
+                return response
+            continue
+        if time.monotonic() >= deadline:
+            return None
+        time.sleep(POLL_S)
+
+
 class NodeBridge(ServerListener):
     """
     The server listener: parameters and services of the graph's nodes, and the graph.
@@ -166,34 +196,50 @@ class NodeBridge(ServerListener):
         self.subscribed = set()
         self.graph_subscribed = False
         self.lock = threading.Lock()
+        self.calls_node = intake_node(node, 'calls')  # never spun: callers take answers
+        self.call_locks = {}
         self.clients = {}
         for name in config.nodes:
             self.clients[name] = {
-                'list': node.create_client(ListParameters, f'/{name}/list_parameters'),
-                'get': node.create_client(GetParameters, f'/{name}/get_parameters'),
-                'set': node.create_client(SetParameters, f'/{name}/set_parameters')}
+                'list': self._client(ListParameters, f'/{name}/list_parameters'),
+                'get': self._client(GetParameters, f'/{name}/get_parameters'),
+                'set': self._client(SetParameters, f'/{name}/set_parameters')}
+
+    def _client(self, srv, name):
+        client = self.calls_node.create_client(srv, name)
+        self.call_locks[client] = threading.Lock()  # one call at a time takes its answers
+        return client
 
     # calls ------------------------------------------------------------------------------
     def call(self, client, request):
         """
-        Call a service and wait for its answer (from a thread other than the executor's).
+        Send a request and take its answer (from a thread of the SDK).
 
-        :param client: the rclpy client
+        :param client: an rclpy client of :attr:`calls_node`
         :param request: the request
         :returns: the response
         :raises CallError: no server, or no answer within ``call_timeout``, twice
         """
         if not client.wait_for_service(timeout_sec=self.config.call_timeout):
             raise CallError(f'{client.srv_name}: no such service (is the node running?)')
-        for _ in range(CALL_ATTEMPTS):
-            future = client.call_async(request)
-            done = threading.Event()
-            future.add_done_callback(lambda _: done.set())
-            if done.wait(self.config.call_timeout):
-                return future.result()
-            client.remove_pending_request(future)
+        with self.call_locks[client]:
+            sent = set()
+            for _ in range(CALL_ATTEMPTS):
+                with client.handle:
+                    sent.add(client.handle.send_request(request))
+                response = take_answer(client, sent,
+                                       time.monotonic() + self.config.call_timeout)
+                if response is not None:
+                    return response
+                self.node.get_logger().warning(
+                    f'{client.srv_name}: no answer within {self.config.call_timeout} s',
+                    throttle_duration_sec=1.0)
         raise CallError(f'{client.srv_name}: no answer within {self.config.call_timeout} s, '
                         f'{CALL_ATTEMPTS} times')
+
+    def destroy(self):
+        """Destroy the clients' node (no executor knows it)."""
+        self.calls_node.destroy_node()
 
     def _clients_of(self, node_name):
         clients = self.clients.get(node_name)
@@ -367,7 +413,7 @@ class NodeBridge(ServerListener):
             for service, type_name in NODE_SERVICES.get(node_name, ()):
                 full_name = f'/{node_name}/{service}'
                 srv = service_class(type_name)
-                client = self.node.create_client(srv, full_name)
+                client = self._client(srv, full_name)
                 result.append(Service(full_name, schema=service_schema(type_name),
                                       handler=self._handler(client, srv)))
         return result
