@@ -144,6 +144,22 @@ def cost_per_sample(samples=2000, repeats=5):
     return figures
 
 
+def longer_row(duration=10.0):
+    """Measure the 20 -> 40 step on a ramp that goes on: RMSE after the step, its growth."""
+    longer = [f'master_reference.duration={duration}', 'master_reference.amplitude=1.0'] + \
+        STEPS['20 -> 40']
+    figures = {}
+    for name, trajectories in (('off', run(longer + OFF)), ('follow', run(longer)),
+                               ('oracle', run(longer + OFF, oracle=True))):
+        figures[name] = errors_after(trajectories.time, trajectories.x1_ref,
+                                     trajectories.x1, 1.5)
+    off = run(longer + OFF)
+    error = (off.x1_ref - off.x1) * 1e3
+    figures['off spread per second (mm)'] = [round(float(np.ptp(error[k:k + 1000])), 3)
+                                             for k in range(1500, len(error), 1000)]
+    return figures
+
+
 def main():
     """Print every figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
@@ -161,6 +177,7 @@ def main():
     print('hold', hold_row())
     control_law = ['controller.predictor_inputs=control_law']
     print('20 -> 40 control_law', change_row(STEPS['20 -> 40'] + control_law))
+    print('20 -> 40, 10 s run', longer_row())
 
 
 if __name__ == '__main__':

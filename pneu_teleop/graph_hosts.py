@@ -121,5 +121,10 @@ def open_layout(layout):
     if layout is None:
         yield LocalLayout()
         return
+    from pneu_teleop.interrupt import INTERRUPT
     with two_hosts(layout.link, priority=layout.relay_priority) as hosts:
-        yield LinkedLayout(hosts, layout)
+        INTERRUPT.cleanups.append(hosts.close)  # a second Ctrl-C removes the hosts too
+        try:
+            yield LinkedLayout(hosts, layout)
+        finally:
+            INTERRUPT.cleanups.remove(hosts.close)

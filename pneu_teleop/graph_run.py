@@ -12,12 +12,11 @@ in lockstep the master) subscribe to its state. The run ends after the scenario'
 killed and its Fast DDS shared-memory files are cleaned.
 """
 
+import functools
 import os
 import pathlib
-import signal
 import sys
 import tempfile
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -28,8 +27,9 @@ from pneu_teleop.interface.qos import MATCH_SETTLE_S
 from pneu_teleop.interface.stamps import to_ns
 from pneu_teleop.interface.topics import TOPICS
 from pneu_teleop.interface.wire import PressureCodec, StateCodec, WindowCodec, WrenchCodec
+from pneu_teleop.interrupt import INTERRUPT
 from pneu_teleop.nodes.qos import record_qos
-from pneu_teleop.processes import cpu_seconds, stop_processes
+from pneu_teleop.processes import cpu_seconds, kill_processes, stop_processes
 from pneu_teleop.runs import (  # noqa: F401 GraphRun re-exported
     assemble, GraphRun, RunSamples, take_diagnostics)
 import rclpy
@@ -261,6 +261,7 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
     processes = {}
     deaths = {}  # real time: nodes that died during the run (the others went on)
     INTERRUPT.install()
+    INTERRUPT.cleanups.append(functools.partial(kill_processes, processes))
     try:
         for name, module in groups.items():
             processes[name] = layout.start(name, [sys.executable, '-m', module] + ros_args,
@@ -278,6 +279,7 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
         executor.shutdown()
         observer.node.destroy_node()
         rclpy.try_shutdown(context=context)
+        INTERRUPT.cleanups.pop()
         INTERRUPT.restore()
     run = assemble(scenario, observer.samples, lockstep, duration)
     run.metrics_source = 'the run observer'
@@ -358,42 +360,6 @@ def _observe(executor, processes, work, observer, scenario, lockstep, duration,
     wait_for(executor, processes, work, lambda: time.monotonic() >= last_diagnostics,
              5.0, 'diagnostics', deaths=None if lockstep else deaths)
     return speed, cpu
-
-
-class _Interrupted:
-    """
-    SIGINT while a graph runs: noted by the handler, raised between two spins.
-
-    A KeyboardInterrupt raised inside this rclpy's EventsExecutor does not unwind cleanly
-    (a Ctrl-C could hang the run), so the handler only takes note.
-    """
-
-    def __init__(self):
-        self.requested = False
-        self.previous = None
-
-    def install(self):
-        """Take SIGINT over (from the main thread only; elsewhere signals are not ours)."""
-        if threading.current_thread() is threading.main_thread():
-            self.previous = signal.signal(signal.SIGINT, self._note)
-
-    def _note(self, signum, frame):
-        self.requested = True
-
-    def restore(self):
-        """Give SIGINT back to the handler it had."""
-        if self.previous is not None:
-            signal.signal(signal.SIGINT, self.previous)
-            self.previous = None
-
-    def check(self):
-        """Raise KeyboardInterrupt once a SIGINT has been noted."""
-        if self.requested:
-            self.requested = False
-            raise KeyboardInterrupt
-
-
-INTERRUPT = _Interrupted()
 
 
 def wait_for(executor, processes, work, done, timeout, what, deaths=None):

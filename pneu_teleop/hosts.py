@@ -29,7 +29,7 @@ import sys
 import time
 
 from pneu_teleop.core.link import LinkSpec, parse_link
-from pneu_teleop.processes import clean_shared_memory, cpu_seconds
+from pneu_teleop.processes import child_environment, clean_shared_memory, cpu_seconds
 
 HOSTS = ('master', 'slave')
 ADDRESSES = {'master': '192.0.2.1', 'slave': '192.0.2.2'}
@@ -145,7 +145,7 @@ class TwoHosts:
         """
         popen.setdefault('start_new_session', True)
         process = subprocess.Popen(self.command_in(host, argv),
-                                   env=self.environment(host, env), **popen)
+                                   env=child_environment(self.environment(host, env)), **popen)
         self.processes.append(process)
         return process
 

@@ -3,7 +3,8 @@ Child processes of a run: started in sessions of their own, stopped in order, cl
 
 Every process gets SIGINT (each publishes its safe output on the way out); one that has not
 exited after a grace period is killed, and the Fast DDS shared-memory files it leaves are
-cleaned.
+cleaned. A node started here ends, as on SIGTERM, when the run that started it is gone, even
+killed with SIGKILL (:func:`child_environment`).
 """
 
 import os
@@ -11,6 +12,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 GRACE = 8.0
@@ -18,6 +20,25 @@ GRACE = 8.0
 # the recorder last, so it has every message the others published on their way out
 STOP_FIRST = ('plant_simulator',)
 STOP_LAST = ('recorder',)
+
+
+def child_environment(env):
+    """
+    Return a node's environment, naming this process as the one the node must not outlive.
+
+    Only from the main thread: Linux sends the parent-death signal when the thread that
+    started the child ends, and the main thread lives as long as the run
+    (:func:`pneu_teleop.nodes.lifecycle.follow_parent`).
+
+    :param env: the environment to start from (``None``: this process's)
+    :returns: a new dict
+    """
+    from pneu_teleop.nodes.lifecycle import PARENT_PID_VARIABLE
+    env = dict(os.environ if env is None else env)
+    env.pop(PARENT_PID_VARIABLE, None)
+    if threading.current_thread() is threading.main_thread():
+        env[PARENT_PID_VARIABLE] = str(os.getpid())
+    return env
 
 
 def start_process(command, log_path, env):
@@ -31,8 +52,8 @@ def start_process(command, log_path, env):
     """
     log = open(log_path, 'w', encoding='utf-8')
     try:
-        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                start_new_session=True)
+        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
+                                env=child_environment(env), start_new_session=True)
     finally:
         log.close()
 
@@ -80,6 +101,22 @@ def stop_processes(processes):
     if killed:
         clean_shared_memory()
     return {name: process.returncode for name, process in processes.items()}
+
+
+def kill_processes(processes):
+    """
+    Kill child processes at once, each with its session (a forced exit: no grace period).
+
+    :param processes: {name: Popen}
+    """
+    for process in processes.values():
+        if process.poll() is not None:
+            continue
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            continue  # it ended meanwhile
+    clean_shared_memory()
 
 
 def clean_shared_memory():

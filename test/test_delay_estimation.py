@@ -257,6 +257,28 @@ def test_the_step_to_40_is_not_far_worse_with_off_here():
     assert np.ptp(error[-500:]) > np.ptp(error[STEP_SAMPLE:STEP_SAMPLE + 500])
 
 
+def test_off_diverges_after_the_step_to_40_and_follow_does_not():
+    """
+    Over 8.5 s after the step (a ramp that goes on), ``off`` is far worse: it is unstable.
+
+    N = 20 against D = 40 is an unstable loop: the oscillation of its error grows about
+    2.7x a second, and its RMSE after the step passes 20x that of ``follow`` (which stays
+    at the oracle's 0.20 mm) within the run; ``follow`` and the oracle stay bounded.
+    """
+    longer = ['master_reference.duration=10.0', 'master_reference.amplitude=1.0',
+              f'plant_simulator.delay_schedule=[{STEP_TIME}, 40.0]']
+    off = run(longer + OFF).trajectories
+    follow = run(longer).trajectories
+    oracle = run(longer + OFF, oracle=True).trajectories
+    rmse = {name: errors_after(t.time, t.x1_ref, t.x1, STEP_TIME)[0]
+            for name, t in (('off', off), ('follow', follow), ('oracle', oracle))}
+    assert rmse['off'] > 20 * rmse['follow']
+    assert abs(rmse['follow'] - rmse['oracle']) < 0.1 * rmse['oracle']
+    error = off.x1_ref - off.x1
+    spreads = [np.ptp(error[k:k + 1000]) for k in range(STEP_SAMPLE, 9500, 1000)]
+    assert all(later > earlier for earlier, later in zip(spreads, spreads[1:]))
+
+
 def test_slow_drift_never_moves_n_outside_the_drift():
     drift = ['/**.delay_steps=15', 'plant_simulator.delay_schedule=[3.0, 35.0]',
              'plant_simulator.delay_schedule_interpolation=linear']

@@ -11,6 +11,9 @@ to the README's table from ``make reliability``.
 """
 
 import os
+import subprocess
+import sys
+import time
 
 from pneu_teleop.core.config import load_scenario
 from pneu_teleop.faults import cases, link_cases
@@ -99,3 +102,61 @@ def test_a_partitioned_link_latches_does_not_resume_on_heal_and_resets_clean(cas
     verdicts = link_cases.partition(case, 0.2)
     _assert_latched_without_resume_then_reset(verdicts)
     assert not leftovers(f'{DOMAIN + 4}f'), 'the hosts of the case are not all removed'
+
+
+class _UnansweredClient:
+    """A service client whose requests are never answered."""
+
+    def __init__(self):
+        from rclpy.task import Future
+        self.future_class, self.sent, self.withdrawn = Future, [], []
+
+    def service_is_ready(self):
+        return True
+
+    def call_async(self, request):
+        self.sent.append(request)
+        return self.future_class()
+
+    def remove_pending_request(self, future):
+        self.withdrawn.append(future)
+
+
+def _graph_with(process):
+    """Make a FaultGraph with only what ``_call`` uses: one controller process, no executor."""
+    from pneu_teleop.faults.harness import FaultGraph
+    from pneu_teleop.graph_run import GraphError
+    graph = FaultGraph.__new__(FaultGraph)
+    graph.processes = {'controller': process}
+    graph.clients = {'/controller/enable': _UnansweredClient()}
+
+    def wait(done, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > deadline:
+                raise GraphError(f'timed out waiting for {what}')
+    graph.wait = wait
+    return graph
+
+
+def test_an_operator_call_is_sent_again_only_while_its_node_lives():
+    """A live but silent controller gets three tries; one that exited fails at the first."""
+    from pneu_teleop.graph_run import GraphError
+    from std_srvs.srv import SetBool
+    request = SetBool.Request(data=True)
+    alive = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])
+    try:
+        silent = _graph_with(alive)
+        with pytest.raises(GraphError, match=r'try 3 of 3'):
+            silent._call(SetBool, '/controller/enable', request, timeout=0.3)
+        assert len(silent.clients['/controller/enable'].sent) == 3
+    finally:
+        alive.kill()
+        alive.wait()
+    dead = subprocess.Popen([sys.executable, '-c', 'raise SystemExit(3)'])
+    dead.wait()
+    gone = _graph_with(dead)
+    with pytest.raises(GraphError, match=r'/controller/enable: its node exited \(code 3\)'):
+        gone._call(SetBool, '/controller/enable', request, timeout=0.3)
+    client = gone.clients['/controller/enable']
+    assert len(client.sent) == len(client.withdrawn) == 1

@@ -203,6 +203,83 @@ def test_ctrl_c_on_run_stops_every_process(tmp_path):
     assert no_leftovers()
 
 
+def test_a_second_ctrl_c_forces_the_exit_after_the_clean_ups():
+    """The first SIGINT is only noted; the second runs the clean-ups, newest first, and exits."""
+    from pneu_teleop.interrupt import _Interrupted
+    exits, order = [], []
+    interrupt = _Interrupted(force_exit=exits.append)
+    interrupt.cleanups += [lambda: order.append('hosts'), lambda: order.append('nodes')]
+    interrupt.install()
+    try:
+        signal.raise_signal(signal.SIGINT)
+        wait_until(lambda: interrupt.requested, 5.0, 'the first SIGINT noted')
+        assert not exits
+        signal.raise_signal(signal.SIGINT)
+        wait_until(lambda: exits, 5.0, 'the forced exit')
+        assert exits == [130] and order == ['nodes', 'hosts']
+    finally:
+        interrupt.restore()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_twice_on_run_kills_every_process_at_once(tmp_path):
+    """
+    Cut a hanging stop short with a second Ctrl-C: every node killed, exit 130.
+
+    The controller is SIGSTOPped, so the stop that the first Ctrl-C starts waits out its
+    grace period.
+    """
+    command = [sys.executable, '-m', 'pneu_teleop', 'run',
+               str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
+               str(tmp_path), '--set', '/**.realtime_priority=50']
+    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    wait_until(log_says(tmp_path / 'plant_simulator.log', SAMPLE_ZERO), 60.0, 'the run')
+    nodes = [_child(run.pid, module) for module in MODULES.values()]
+    plant = _child(run.pid, MODULES['plant_simulator'])
+    os.kill(_child(run.pid, MODULES['controller']), signal.SIGSTOP)
+    run.send_signal(signal.SIGINT)
+    wait_until(lambda: not _cmdline(plant), 20.0, 'the orderly stop under way')
+    started = time.monotonic()
+    run.send_signal(signal.SIGINT)  # Linux merges a SIGINT sent while one is pending
+    _, errors = run.communicate(timeout=30)
+    assert run.returncode == 130 and 'second Ctrl-C' in errors, errors
+    print(f'\nexited {time.monotonic() - started:.2f} s after the second Ctrl-C')
+    wait_until(lambda: not any(_cmdline(pid) for pid in nodes), 10.0, 'no node left')
+
+
+def test_a_killed_run_takes_its_nodes_with_it(tmp_path):
+    """
+    SIGKILL to ``pneu-teleop run``: every node ends too, as on SIGTERM (its safe output).
+
+    Without the parent-death signal (``lifecycle.follow_parent``) the nodes ran on, the
+    controller commanding the actuator, and nothing could stop them but a kill by hand.
+    """
+    command = [sys.executable, '-m', 'pneu_teleop', 'run',
+               str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
+               str(tmp_path), '--set', '/**.realtime_priority=50']
+    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        wait_until(log_says(tmp_path / 'plant_simulator.log', SAMPLE_ZERO), 60.0, 'the run')
+        nodes = {module: _child(run.pid, module) for module in MODULES.values()}
+        assert all(nodes.values()), nodes
+    finally:
+        run.kill()
+        run.wait()
+    started = time.monotonic()
+    try:
+        wait_until(lambda: not any(_cmdline(pid) for pid in nodes.values()), 20.0,
+                   'every node to end with its run')
+    finally:
+        for pid in nodes.values():
+            if _cmdline(pid):
+                os.kill(pid, signal.SIGKILL)  # not this test's children: killed by pid
+        clean_shared_memory()
+    print(f'\nevery node ended {time.monotonic() - started:.2f} s after its run was killed')
+    assert 'Traceback' not in (tmp_path / 'controller.log').read_text()
+
+
 def _child(parent, module):
     """Return the pid of the child process of ``parent`` that runs ``module``."""
     for pid in _pids():

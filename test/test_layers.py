@@ -18,7 +18,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / 'pneu_teleop'
 TOP_LEVEL = {'cli', 'cli_bag', 'cli_run', 'cli_tune', 'graph_run', 'paper', 'plotting',
              'processes', 'runs', 'share', '__main__', 'faults', 'hosts', 'graph_hosts',
-             'link_relay'}
+             'link_relay', 'interrupt'}
 # what each package may import of pneu_teleop; the modules beside the packages sit where
 # they are used: runs (a run's samples, scored) under bag, the rest at the top
 ALLOWED = {

@@ -16,7 +16,7 @@ from pneu_teleop.bag import format as bag_format
 from pneu_teleop.bag.reader import open_bag
 from pneu_teleop.core.fault_checks import Command, State
 from pneu_teleop.interface.topics import DIAGNOSTICS, TOPICS
-from pneu_teleop.interface.wire import PressureCodec, StateCodec
+from pneu_teleop.interface.wire import PressureCodec, StateCodec, WrenchCodec
 
 # published once per sample by one node each: their sequence numbers must be consecutive
 PERIODIC_TOPICS = tuple(TOPICS.values())
@@ -28,6 +28,7 @@ class FaultRecord:
 
     commands: list = field(default_factory=list)     # [Command], in receive order
     states: list = field(default_factory=list)       # [State], in receive order
+    feedback: list = field(default_factory=list)     # reflected force x (N), receive order
     sequences: dict = field(default_factory=dict)    # topic -> [sequence], receive order
     diagnostics: list = field(default_factory=list)  # [(receive ns, node, {key: value})]
     injected: int = 0                                # messages left out (an injector's)
@@ -80,8 +81,9 @@ def read_fault_record(path, injected=frozenset()):
     """
     bag = open_bag(path)
     record = FaultRecord()
-    pressure, state = PressureCodec(), StateCodec()
+    pressure, state, wrench = PressureCodec(), StateCodec(), WrenchCodec()
     command_topic, state_topic = TOPICS['command'], TOPICS['state']
+    feedback_topic = TOPICS['feedback']
     for message in bag.messages():
         record.messages += 1
         if injected and sha1(message.data) in injected:
@@ -103,6 +105,10 @@ def read_fault_record(path, injected=frozenset()):
             if decoded is not None:
                 record.states.append(State(decoded[0], decoded[3], message.log_time,
                                            message.sequence))
+        elif topic == feedback_topic:
+            decoded = wrench.decode(message.data)
+            if decoded is not None:
+                record.feedback.append(decoded[1])
         else:
             continue
         if decoded is None:

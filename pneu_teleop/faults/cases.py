@@ -331,6 +331,13 @@ def fuzz(case, seconds, rate=2000.0):
         outside = sum(1 for s in record.states if abs(s.effort) > LIMIT)
         verdicts.append(Verdict('none used: no effort outside the limits', outside == 0,
                                 f'{outside} of {len(record.states)} states'))
+        # the genuine force stays near 2 N here, below force_limit; a fuzzed force used
+        # (1e308, NaN filtered in) drives the reflector's output to its saturation
+        force_limit = graph.scenario.reflector.force_limit
+        saturated = sum(1 for f in record.feedback if not abs(f) < force_limit)
+        verdicts.append(Verdict('none used: no reflected force at its limit',
+                                saturated == 0 and bool(record.feedback),
+                                f'{saturated} of {len(record.feedback)}'))
     verdicts.append(Verdict('faults latched meanwhile (information)', True,
                             f'{fault_before} -> {fault_after}'))
     return verdicts

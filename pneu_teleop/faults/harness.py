@@ -209,7 +209,8 @@ class FaultGraph:
 
         The clients live as long as the graph: one made after a long stall of the server is
         ready on this side before the woken server has matched it, and its answer can be
-        lost (a 2 s SIGSTOP of the controller once delayed a new client's answer 13 s).
+        lost (a 2 s SIGSTOP of the controller once delayed a new client's answer 13 s). A
+        request to a node whose process has exited is not sent again: it fails at once.
         """
         client = self.clients.get(name)
         if client is None:
@@ -218,13 +219,28 @@ class FaultGraph:
         for attempt in range(1, attempts + 1):
             future = client.call_async(request)
             try:
-                self.wait(future.done, timeout / attempts,
+                self.wait(lambda: future.done() or self._server_exited(name),
+                          timeout / attempts,
                           f'the answer of {name} (try {attempt} of {attempts})')
-                return future.result()
             except GraphError:
                 client.remove_pending_request(future)
                 if attempt == attempts:
                     raise
+                continue
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            raise GraphError(f'{name}: its node exited (code '
+                             f'{self._server_process(name).returncode}) before answering')
+
+    def _server_process(self, service):
+        """Return the process that serves a service (``/controller/enable``: the controller)."""
+        node = service.strip('/').split('/')[0]
+        return self.processes.get(node)
+
+    def _server_exited(self, service):
+        process = self._server_process(service)
+        return process is not None and process.poll() is not None
 
     def reset_fault(self):
         """Call ``/controller/reset_fault``; return the response."""

@@ -4,6 +4,7 @@ The Jazzy node life cycle of a pneu_teleop process.
 Init, executor and priority, spin, the safe outputs on the way out, a bounded teardown.
 """
 
+import ctypes
 import faulthandler
 import gc
 import os
@@ -27,6 +28,9 @@ TEARDOWN_LIMIT = 3.0
 ACKNOWLEDGE_LIMIT = 1.0
 # threads that spin rather than block on a lock: never under SCHED_FIFO
 OFF_THE_LOOP = ('dds.asyn',)
+# set by the run that starts a node (pneu_teleop.processes): the process it must not outlive
+PARENT_PID_VARIABLE = 'PNEU_TELEOP_PARENT_PID'
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def make_executor(kind, context=None):
@@ -151,6 +155,40 @@ def _threads():
     return [own] + others
 
 
+def follow_parent(request_stop, environ=os.environ):
+    """
+    End with the run that started this process, as on SIGTERM: the safe output goes out.
+
+    A run killed with SIGKILL cannot stop its nodes, and they ran on, the controller
+    commanding the actuator with nobody to stop them. Linux's parent-death signal
+    (``PR_SET_PDEATHSIG``) sends SIGTERM when the parent exits; a parent gone already, before
+    the signal was armed, stops the process now.
+
+    :param request_stop: the SIGTERM handler, called as ``request_stop(signum, frame)``
+    :param environ: where :data:`PARENT_PID_VARIABLE` is looked up
+    :returns: True when armed (the variable was set)
+    """
+    parent = environ.get(PARENT_PID_VARIABLE, '')
+    if not parent.isdigit():
+        return False
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG)')
+    if os.getppid() != int(parent) and not _exists(int(parent)):
+        request_stop(signal.SIGTERM, None)
+    return True
+
+
+def _exists(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def run_nodes(factories, args=None, bus=None):
     """
     Run nodes in this process with one executor: the Jazzy life cycle.
@@ -178,6 +216,7 @@ def run_nodes(factories, args=None, bus=None):
 
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
+    follow_parent(request_stop)
     nodes = []
     executor = None
     code = 0
