@@ -193,9 +193,9 @@ def test_ros2_launch_starts_the_graph_with_its_parameters(prefix, tmp_path, cont
         controller = _parameters(context, 'controller', ['mode', 'c1'])
         assert controller == {'mode': 'adaptive', 'c1': 25.0}
         assert _parameters(context, 'master_reference', ['trajectory'])['trajectory'] == 'step'
-        # the plant waits for the controller and the recorder
+        # the plant waits for the controller, the master, the recorder and live_view
         assert _parameters(context, 'plant_simulator', ['wait_for_subscribers']) == {
-            'wait_for_subscribers': 2}
+            'wait_for_subscribers': 4}
         assert _parameters(context, 'recorder', ['output'])['output'] == str(bag)
         assert _parameters(context, 'live_view', ['port'])['port'] == port
         wait_until(lambda: 'first message after' in log.read_text(), 60,
