@@ -190,13 +190,24 @@ def test_real_time_step_and_unstable_verdicts(tmp_path):
     assert no_leftovers()
 
 
-def test_ctrl_c_on_run_stops_every_process(tmp_path):
+def _started_run(tmp_path, quiet=False):
+    """Start ``pneu-teleop run`` of the teleop scenario for 60 s; return it at sample 0."""
     command = [sys.executable, '-m', 'pneu_teleop', 'run',
                str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
                str(tmp_path), '--set', '/**.realtime_priority=50']
-    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
-    wait_until(log_says(tmp_path / 'plant_simulator.log', SAMPLE_ZERO), 60.0, 'the run')
+    output = subprocess.DEVNULL if quiet else subprocess.PIPE
+    run = subprocess.Popen(command, cwd=ROOT, stdout=output, stderr=output, text=True)
+    try:
+        wait_until(log_says(tmp_path / 'plant_simulator.log', SAMPLE_ZERO), 60.0, 'the run')
+    except TimeoutError:
+        run.kill()
+        run.communicate()
+        raise
+    return run
+
+
+def test_ctrl_c_on_run_stops_every_process(tmp_path):
+    run = _started_run(tmp_path)
     run.send_signal(signal.SIGINT)
     _, errors = run.communicate(timeout=30)
     assert run.returncode == 130 and 'interrupted' in errors
@@ -209,6 +220,7 @@ def test_a_second_ctrl_c_forces_the_exit_after_the_clean_ups():
     exits, order = [], []
     interrupt = _Interrupted(force_exit=exits.append)
     interrupt.cleanups += [lambda: order.append('hosts'), lambda: order.append('nodes')]
+    before = signal.getsignal(signal.SIGINT)
     interrupt.install()
     try:
         signal.raise_signal(signal.SIGINT)
@@ -219,7 +231,7 @@ def test_a_second_ctrl_c_forces_the_exit_after_the_clean_ups():
         assert exits == [130] and order == ['nodes', 'hosts']
     finally:
         interrupt.restore()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_ctrl_c_twice_on_run_kills_every_process_at_once(tmp_path):
@@ -229,12 +241,7 @@ def test_ctrl_c_twice_on_run_kills_every_process_at_once(tmp_path):
     The controller is SIGSTOPped, so the stop that the first Ctrl-C starts waits out its
     grace period.
     """
-    command = [sys.executable, '-m', 'pneu_teleop', 'run',
-               str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
-               str(tmp_path), '--set', '/**.realtime_priority=50']
-    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
-    wait_until(log_says(tmp_path / 'plant_simulator.log', SAMPLE_ZERO), 60.0, 'the run')
+    run = _started_run(tmp_path)
     nodes = [_child(run.pid, module) for module in MODULES.values()]
     plant = _child(run.pid, MODULES['plant_simulator'])
     os.kill(_child(run.pid, MODULES['controller']), signal.SIGSTOP)
@@ -255,13 +262,8 @@ def test_a_killed_run_takes_its_nodes_with_it(tmp_path):
     Without the parent-death signal (``lifecycle.follow_parent``) the nodes ran on, the
     controller commanding the actuator, and nothing could stop them but a kill by hand.
     """
-    command = [sys.executable, '-m', 'pneu_teleop', 'run',
-               str(ROOT / 'config' / 'teleop.yaml'), '--duration', '60', '--logs',
-               str(tmp_path), '--set', '/**.realtime_priority=50']
-    run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
+    run = _started_run(tmp_path, quiet=True)
     try:
-        wait_until(log_says(tmp_path / 'plant_simulator.log', SAMPLE_ZERO), 60.0, 'the run')
         nodes = {module: _child(run.pid, module) for module in MODULES.values()}
         assert all(nodes.values()), nodes
     finally:
