@@ -149,11 +149,11 @@ def longer_row(duration=10.0):
     longer = [f'master_reference.duration={duration}', 'master_reference.amplitude=1.0'] + \
         STEPS['20 -> 40']
     figures = {}
-    for name, trajectories in (('off', run(longer + OFF)), ('follow', run(longer)),
+    off = run(longer + OFF)
+    for name, trajectories in (('off', off), ('follow', run(longer)),
                                ('oracle', run(longer + OFF, oracle=True))):
         figures[name] = errors_after(trajectories.time, trajectories.x1_ref,
                                      trajectories.x1, 1.5)
-    off = run(longer + OFF)
     error = (off.x1_ref - off.x1) * 1e3
     figures['off spread per second (mm)'] = [round(float(np.ptp(error[k:k + 1000])), 3)
                                              for k in range(1500, len(error), 1000)]

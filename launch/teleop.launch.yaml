@@ -1,7 +1,6 @@
 # The teleoperation graph, as `pneu-teleop run` starts it, for `ros2 launch`:
 #   ros2 launch pneu_teleop teleop.launch.yaml [params_file:=FILE] [composed:=true]
 #                                              [record:=DIR] [view:=true] [view_port:=8765]
-#                                              [device:=true]
 # Every node reads its section of params_file (default: the installed config/teleop.yaml).
 launch:
 - arg:
@@ -24,16 +23,12 @@ launch:
     name: view_port
     default: '8765'
     description: Port of live_view's Foxglove WebSocket server
-- arg:
-    name: device
-    default: 'false'
-    description: 'true: the master follows a device (trajectory: device) and reads no state'
 # the plant starts once every reader of its state has subscribed: the controller, the master
-# (for its first state, which anchors its trajectory) unless a device drives it, and the
-# recorder and live_view when they run (graph_run.state_readers counts the same way)
+# (its first state anchors its trajectory), and the recorder and live_view when they run
+# (graph_run.state_readers counts the same way, with the run observer)
 - let:
     name: state_subscribers
-    value: $(eval "1 + int('$(var device)'.lower() not in ('true', '1')) + int(bool('$(var record)')) + int('$(var view)'.lower() in ('true', '1'))")
+    value: $(eval "2 + int(bool('$(var record)')) + int('$(var view)'.lower() in ('true', '1'))")
 
 - node:
     pkg: pneu_teleop

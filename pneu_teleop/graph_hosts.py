@@ -13,6 +13,7 @@ import subprocess
 
 from pneu_teleop.core.link import LinkSpec
 from pneu_teleop.hosts import HostsError, RELAY_PRIORITY, two_hosts
+from pneu_teleop.interrupt import INTERRUPT
 from pneu_teleop.processes import start_process
 
 LAYOUTS = ('slave', 'master')
@@ -121,10 +122,6 @@ def open_layout(layout):
     if layout is None:
         yield LocalLayout()
         return
-    from pneu_teleop.interrupt import INTERRUPT
-    with two_hosts(layout.link, priority=layout.relay_priority) as hosts:
-        INTERRUPT.cleanups.append(hosts.close)  # a second Ctrl-C removes the hosts too
-        try:
-            yield LinkedLayout(hosts, layout)
-        finally:
-            INTERRUPT.cleanups.remove(hosts.close)
+    with two_hosts(layout.link, priority=layout.relay_priority) as hosts, \
+            INTERRUPT.cleanup(hosts.close):  # a second Ctrl-C removes the hosts too
+        yield LinkedLayout(hosts, layout)

@@ -5,8 +5,8 @@ The scenario file plus ``--set`` overrides is written to one ROS 2 parameter fil
 every node reads (``--ros-args --params-file``), so the graph is configured exactly as the
 offline simulator. The nodes run one process each (as ``ros2 run`` would) or composed in one
 process (:mod:`pneu_teleop.nodes.graph`). An observer node in this process subscribes to the
-control topics and ``/diagnostics``; the plant starts once the controller, the observer (and
-in lockstep the master) subscribe to its state. The run ends after the scenario's samples
+control topics and ``/diagnostics``; the plant starts once every reader of its state has
+subscribed (:func:`state_readers`). The run ends after the scenario's samples
 (lockstep) or its duration of wall-clock time (real time); then every process gets SIGINT
 (each publishes its safe output), and any that has not exited after a grace period is
 killed and its Fast DDS shared-memory files are cleaned.
@@ -261,26 +261,26 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
     processes = {}
     deaths = {}  # real time: nodes that died during the run (the others went on)
     INTERRUPT.install()
-    INTERRUPT.cleanups.append(functools.partial(kill_processes, processes))
-    try:
-        for name, module in groups.items():
-            processes[name] = layout.start(name, [sys.executable, '-m', module] + ros_args,
-                                           work / f'{name}.log', env)
-        wait_for(executor, processes, work,
-                 lambda: layout.check() or observer.poll_ready() and observer.states,
-                 startup_timeout, 'the first state')
-        layout.started()
-        if started is not None:
-            started()
-        speed, cpu = _observe(executor, processes, work, observer, scenario, lockstep, duration,
-                              startup_timeout, progress, deaths, layout)
-    finally:
-        codes = stop_processes(processes)
-        executor.shutdown()
-        observer.node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        INTERRUPT.cleanups.pop()
-        INTERRUPT.restore()
+    # a second Ctrl-C kills the nodes, through the orderly stop below too
+    with INTERRUPT.cleanup(functools.partial(kill_processes, processes)):
+        try:
+            for name, module in groups.items():
+                processes[name] = layout.start(name, [sys.executable, '-m', module] + ros_args,
+                                               work / f'{name}.log', env)
+            wait_for(executor, processes, work,
+                     lambda: layout.check() or observer.poll_ready() and observer.states,
+                     startup_timeout, 'the first state')
+            layout.started()
+            if started is not None:
+                started()
+            speed, cpu = _observe(executor, processes, work, observer, scenario, lockstep,
+                                  duration, startup_timeout, progress, deaths, layout)
+        finally:
+            codes = stop_processes(processes)
+            executor.shutdown()
+            observer.node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            INTERRUPT.restore()
     run = assemble(scenario, observer.samples, lockstep, duration)
     run.metrics_source = 'the run observer'
     if record:
@@ -293,22 +293,20 @@ def _run_graph(scenario, lockstep, composed, duration, log_dir, startup_timeout,
     return run
 
 
-def state_readers(scenario, record, view):
+def state_readers(record, view):
     """
     Count the readers of the plant's state that must be matched before its sample 0.
 
-    The controller and the run observer; the master (in lockstep for every state, in real
-    time for its first one) unless a device drives it; the recorder and the live view when
-    they run. A count short of one let the plant start before the recorder, which subscribes
-    to the state last, and the bag missed the first samples.
+    The controller, the master (in lockstep for every state, in real time for its first one,
+    with a device too) and the run observer; the recorder and the live view when they run. A
+    count one short let the plant start before the recorder, which subscribes to the state
+    last, and the bag missed the first samples.
 
-    :param scenario: the :class:`~pneu_teleop.core.config.Scenario`
     :param record: the run is recorded
     :param view: the live view runs
     :returns: the plant's ``wait_for_subscribers``
     """
-    master = scenario.reference.trajectory != 'device'
-    return 2 + int(master) + int(bool(record)) + int(bool(view))
+    return 3 + int(bool(record)) + int(bool(view))
 
 
 def _write_parameters(scenario, work, lockstep, record, extra_parameters, node_parameters,
@@ -316,7 +314,7 @@ def _write_parameters(scenario, work, lockstep, record, extra_parameters, node_p
     """Write the run's one parameter file; return it and the bag directory (absolute)."""
     params_file = work / 'scenario.yaml'
     extra = {'lockstep': lockstep, 'use_sim_time': lockstep,
-             'wait_for_subscribers': state_readers(scenario, record, view)}
+             'wait_for_subscribers': state_readers(record, view)}
     extra.update(extra_parameters or {})
     node_parameters = {name: dict(values) for name, values in (node_parameters or {}).items()}
     if record:

@@ -5,6 +5,7 @@ Used by :mod:`pneu_teleop.graph_run` (its waits raise KeyboardInterrupt between 
 by :mod:`pneu_teleop.graph_hosts` (the hosts are a clean-up of the forced exit).
 """
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -60,12 +61,27 @@ class _Interrupted:
 
     def _force(self):
         sys.stderr.write('pneu-teleop: second Ctrl-C: killing the nodes and exiting now\n')
-        for cleanup in reversed(self.cleanups):
-            try:
-                cleanup()
-            except (OSError, RuntimeError, subprocess.SubprocessError) as error:
-                sys.stderr.write(f'pneu-teleop: clean-up failed: {error}\n')
-        self.force_exit(130)
+        try:
+            for cleanup in reversed(list(self.cleanups)):
+                try:
+                    cleanup()
+                except (OSError, RuntimeError, ValueError, subprocess.SubprocessError) as error:
+                    sys.stderr.write(f'pneu-teleop: clean-up failed: {error}\n')
+        finally:
+            self.force_exit(130)  # whatever a clean-up raised
+
+    @contextlib.contextmanager
+    def cleanup(self, function):
+        """
+        Register a clean-up of a forced exit for the duration of a ``with`` block.
+
+        :param function: called with no arguments, newest first, before the exit
+        """
+        self.cleanups.append(function)
+        try:
+            yield
+        finally:
+            self.cleanups.remove(function)
 
     def restore(self):
         """Give SIGINT back to the handler it had; stop watching."""

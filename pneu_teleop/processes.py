@@ -109,13 +109,14 @@ def kill_processes(processes):
 
     :param processes: {name: Popen}
     """
-    for process in processes.values():
-        if process.poll() is not None:
-            continue
+    running = [p for p in list(processes.values()) if p.poll() is None]  # another thread's
+    for process in running:
         try:
             os.killpg(process.pid, signal.SIGKILL)
         except ProcessLookupError:
             continue  # it ended meanwhile
+    for process in running:
+        _exited_within(process, GRACE)  # fastdds shm clean skips live processes' files
     clean_shared_memory()
 
 

@@ -118,15 +118,16 @@ def test_a_lockstep_run_ends_when_every_scored_stream_has_its_last_sample(contex
 
 
 @pytest.mark.parametrize('lockstep', (False, True))
-def test_the_plant_waits_for_every_reader_of_its_state(context, lockstep):
+@pytest.mark.parametrize('trajectory', ('ramp', 'device'))
+def test_the_plant_waits_for_every_reader_of_its_state(context, lockstep, trajectory):
     """
     wait_for_subscribers counts every node that reads the state before sample 0.
 
-    The controller and the master (real time: its first state; lockstep: every state),
-    counted here as the nodes create them; the run observer (its one state subscription, made
-    by ``poll_ready``); then the recorder and the live view when they run. A count one short
-    let the plant start before the recorder (which subscribes to the state last): a CI bag's
-    states began at sequence 329.
+    The controller and the master (real time: its first state, with a device too; lockstep:
+    every state), counted here from the subscriptions the nodes create; the run observer,
+    whose one state subscription ``poll_ready`` makes; then the recorder and the live view
+    when they run, one each. A count one short let the plant start before the recorder
+    (which subscribes to the state last): a CI bag's states began at sequence 329.
     """
     from pneu_teleop.graph_run import state_readers
     from pneu_teleop.nodes.controller import ControllerNode
@@ -134,15 +135,13 @@ def test_the_plant_waits_for_every_reader_of_its_state(context, lockstep):
     from rclpy.parameter import Parameter
     overrides = [Parameter('lockstep', value=lockstep), Parameter('use_sim_time', value=lockstep)]
     nodes = [ControllerNode(context=context, parameter_overrides=overrides),
-             MasterReferenceNode(context=context, parameter_overrides=overrides)]
+             MasterReferenceNode(context=context, parameter_overrides=overrides + [
+                 Parameter('trajectory', value=trajectory)])]
     try:
-        readers = nodes[0].count_subscribers('/slave/joint_states') + 1  # and the observer
-        scenario = load_scenario(ROOT / 'config' / 'teleop.yaml')
-        assert readers == 3 == state_readers(scenario, record=None, view=False)
-        assert state_readers(scenario, record='bag', view=False) == 4
-        assert state_readers(scenario, record='bag', view=True) == 5
-        device = with_overrides(scenario, ['master_reference.trajectory=device'])
-        assert state_readers(device, record='bag', view=False) == 3  # no state read
+        assert nodes[0].count_subscribers('/slave/joint_states') == 2
+        assert state_readers(record=None, view=False) == 2 + 1  # and the observer
+        assert state_readers(record='bag', view=False) == 4
+        assert state_readers(record='bag', view=True) == 5
     finally:
         for node in nodes:
             node.destroy_node()

@@ -265,7 +265,7 @@ def full_rate_viewer(graph):
     Another client that follows every control topic at full rate, while a test runs.
 
     With the bridge's calls answered through the executor, whose thread forwards these
-    messages through the SDK, the panel's calls then went unanswered (two tries of 2 s).
+    messages through the SDK, the panel's calls once went unanswered (two tries of 2 s).
     """
     watch = graph['watch']
     viewer = FoxgloveClient(graph['url'])

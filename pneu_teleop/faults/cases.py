@@ -331,8 +331,8 @@ def fuzz(case, seconds, rate=2000.0):
         outside = sum(1 for s in record.states if abs(s.effort) > LIMIT)
         verdicts.append(Verdict('none used: no effort outside the limits', outside == 0,
                                 f'{outside} of {len(record.states)} states'))
-        # the genuine force stays near 2 N here, below force_limit; a fuzzed force used
-        # (1e308, NaN filtered in) drives the reflector's output to its saturation
+        # the genuine force stays near 2 N here (force_scale 1), below force_limit; a fuzzed
+        # force used (1e308, NaN filtered in) drives the reflector's output to its saturation
         force_limit = graph.scenario.reflector.force_limit
         saturated = sum(1 for f in record.feedback if not abs(f) < force_limit)
         verdicts.append(Verdict('none used: no reflected force at its limit',

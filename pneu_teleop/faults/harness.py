@@ -21,7 +21,7 @@ import time
 from pneu_teleop.core.config import with_overrides
 from pneu_teleop.graph_hosts import LocalLayout
 from pneu_teleop.graph_run import GraphError, MODULES, Observer, RECORDER_MODULE, \
-    wait_for, write_parameter_file
+    state_readers, wait_for, write_parameter_file
 from pneu_teleop.processes import clean_shared_memory, stop_processes
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -64,10 +64,10 @@ class FaultGraph:
                 output=str(pathlib.Path(self.bag).absolute()), scenario_file=str(self.params))
         extra = {'realtime_priority': 50} if extra is None else dict(extra)
         self.scenario_priority = extra.get('realtime_priority', 0)
-        # the plant starts once the controller, the master (for its first state), this
-        # operator and the recorder subscribe to its state: the bag holds sample 0 on
+        # the plant starts once the controller, the master, this operator and the recorder
+        # subscribe to its state: the bag holds sample 0 on
         extra.update(lockstep=False, use_sim_time=False,
-                     wait_for_subscribers=3 + (self.bag is not None))
+                     wait_for_subscribers=state_readers(self.bag is not None, view=False))
         write_parameter_file(self.scenario, self.params, extra, node_parameters)
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                         ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')

@@ -162,7 +162,8 @@ def follow_parent(request_stop, environ=os.environ):
     A run killed with SIGKILL cannot stop its nodes, and they ran on, the controller
     commanding the actuator with nobody to stop them. Linux's parent-death signal
     (``PR_SET_PDEATHSIG``) sends SIGTERM when the parent exits; a parent gone already, before
-    the signal was armed, stops the process now.
+    the signal was armed, stops the process now. The node is the run's own child (``ip netns
+    exec`` replaces itself with it), so its parent's pid is the run's while the run lives.
 
     :param request_stop: the SIGTERM handler, called as ``request_stop(signum, frame)``
     :param environ: where :data:`PARENT_PID_VARIABLE` is looked up
@@ -174,18 +175,8 @@ def follow_parent(request_stop, environ=os.environ):
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG)')
-    if os.getppid() != int(parent) and not _exists(int(parent)):
+    if os.getppid() != int(parent):  # reparented: the run ended before the signal was armed
         request_stop(signal.SIGTERM, None)
-    return True
-
-
-def _exists(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
     return True
 
 

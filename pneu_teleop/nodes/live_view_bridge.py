@@ -1,159 +1,44 @@
 """
 The live view's Parameters and Services capabilities: requests go to the owning nodes.
 
-A Foxglove parameter is named ``/<node>.<parameter>`` (as ``foxglove_bridge`` names them).
-Getting and setting call the node's own parameter services (``rcl_interfaces`` ListParameters,
-GetParameters, SetParameters) with rclpy clients, so the node's validation decides: a rejected
+A Foxglove parameter is named ``/<node>.<parameter>`` (as ``foxglove_bridge`` names them;
+the conversions are :mod:`pneu_teleop.nodes.live_view_values`). Getting and setting call the
+node's own parameter services (``rcl_interfaces`` ListParameters, GetParameters,
+SetParameters) with rclpy clients, so the node's validation decides: a rejected
 set (an unstable gain) answers the client with the value unchanged and a status message with
 the node's reason. Parameter changes from anywhere (``/parameter_events``) are pushed to the
 clients that subscribed to them. Services (``reset_fault``, ``enable``) are forwarded the same
 way. The SDK calls these methods on its own threads, and the thread that asks takes the answer
-itself, within ``call_timeout``: the clients are on a node that no executor spins. Through
-the executor, an answer waited behind the forwarding loop, whose thread is in the SDK: with a
-client subscribed to every topic at full rate, two calls of 2 s each went unanswered.
+itself, within ``call_timeout``: the clients are on a node that no executor spins, so an
+answer cannot wait behind the forwarding loop, whose thread is in the SDK. Through the
+executor, with a client subscribed to every topic at full rate, two tries of 2 s each went
+unanswered once (the suspected cause; not established).
 """
 
-import importlib
 import threading
 import time
 
-from foxglove import (
-    MessageSchema, Parameter, ParameterType as FoxgloveType, Schema, Service, ServiceSchema)
+from foxglove import Service
 from foxglove.websocket import ServerListener, StatusLevel
-from pneu_teleop.interface.topics import NODE_SERVICES, SERVICE_DEFINITIONS
+from pneu_teleop.interface.topics import NODE_SERVICES
+from pneu_teleop.nodes.live_view_values import service_class, service_schema, split_name, \
+    to_foxglove, to_ros
 from pneu_teleop.nodes.raw_intake import intake_node
-from rcl_interfaces.msg import Parameter as RosParameter, ParameterType, ParameterValue
+from rcl_interfaces.msg import Parameter as RosParameter
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from rclpy.exceptions import InvalidHandle
 from rclpy.serialization import deserialize_message, serialize_message
 
-SEPARATOR = '.'
 # a request unanswered within call_timeout is sent again, once: the client sees the server
 # before the server's writer has matched the client's reader, and an answer sent before that
 # is lost. Every request forwarded is idempotent (parameters got, listed or set to the same
 # values; reset_fault; enable with the same value).
 CALL_ATTEMPTS = 2
 POLL_S = 0.001  # how often a waiting call looks for its answer
-_VALUE_FIELDS = {
-    ParameterType.PARAMETER_BOOL: 'bool_value',
-    ParameterType.PARAMETER_INTEGER: 'integer_value',
-    ParameterType.PARAMETER_DOUBLE: 'double_value',
-    ParameterType.PARAMETER_STRING: 'string_value',
-    ParameterType.PARAMETER_BYTE_ARRAY: 'byte_array_value',
-    ParameterType.PARAMETER_BOOL_ARRAY: 'bool_array_value',
-    ParameterType.PARAMETER_INTEGER_ARRAY: 'integer_array_value',
-    ParameterType.PARAMETER_DOUBLE_ARRAY: 'double_array_value',
-    ParameterType.PARAMETER_STRING_ARRAY: 'string_array_value',
-}
-_HINTS = {ParameterType.PARAMETER_DOUBLE: FoxgloveType.Float64,
-          ParameterType.PARAMETER_DOUBLE_ARRAY: FoxgloveType.Float64Array,
-          ParameterType.PARAMETER_BYTE_ARRAY: FoxgloveType.ByteArray}
 
 
 class CallError(RuntimeError):
     """A node did not answer a parameter or service request."""
-
-
-def split_name(full_name):
-    """
-    Split a Foxglove parameter name into node and parameter.
-
-    :param full_name: ``/controller.c1`` (node names hold no dots; parameters may)
-    :returns: (``controller``, ``c1``)
-    :raises ValueError: for a name without node
-    """
-    node, dot, name = full_name.lstrip('/').partition(SEPARATOR)
-    if not (node and dot and name):
-        raise ValueError(f'{full_name!r}: a parameter is named /<node>.<parameter>')
-    return node, name
-
-
-def to_foxglove(full_name, value):
-    """
-    Convert an rcl ParameterValue to a Foxglove parameter.
-
-    :param full_name: ``/node.name``
-    :param value: the :class:`rcl_interfaces.msg.ParameterValue`
-    :returns: the :class:`foxglove.Parameter`, or ``None`` for an unset one
-    """
-    field = _VALUE_FIELDS.get(value.type)
-    if field is None:
-        return None
-    native = getattr(value, field)
-    if value.type == ParameterType.PARAMETER_BYTE_ARRAY:
-        native = bytes(b[0] if isinstance(b, bytes) else b for b in native)
-    elif not isinstance(native, (bool, int, float, str)):
-        native = list(native)
-    return Parameter(full_name, value=native, type=_HINTS.get(value.type))
-
-
-def to_ros(value, kind):
-    """
-    Convert a native value to an rcl ParameterValue of the parameter's current type.
-
-    A whole number for a double (a panel edits ``15`` for ``15.0``) becomes that double; any
-    other mismatch keeps the value's own type, so the node rejects it with its reason.
-
-    :param value: bool, int, float, str or a list of them
-    :param kind: the parameter's current :class:`ParameterType` constant
-    :returns: the :class:`rcl_interfaces.msg.ParameterValue`
-    """
-    if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and \
-            not isinstance(value, bool):
-        value = float(value)
-    elif kind == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(value, list):
-        value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
-                 for v in value]
-    kind = _kind_of(value)
-    result = ParameterValue(type=kind)
-    setattr(result, _VALUE_FIELDS[kind], value)
-    return result
-
-
-def _kind_of(value):
-    if isinstance(value, bool):
-        return ParameterType.PARAMETER_BOOL
-    if isinstance(value, int):
-        return ParameterType.PARAMETER_INTEGER
-    if isinstance(value, float):
-        return ParameterType.PARAMETER_DOUBLE
-    if isinstance(value, str):
-        return ParameterType.PARAMETER_STRING
-    if isinstance(value, bytes):
-        return ParameterType.PARAMETER_BYTE_ARRAY
-    kinds = {_kind_of(item) for item in value} or {ParameterType.PARAMETER_STRING}
-    if kinds == {ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE}:
-        kinds = {ParameterType.PARAMETER_DOUBLE}
-    return {ParameterType.PARAMETER_BOOL: ParameterType.PARAMETER_BOOL_ARRAY,
-            ParameterType.PARAMETER_INTEGER: ParameterType.PARAMETER_INTEGER_ARRAY,
-            ParameterType.PARAMETER_DOUBLE: ParameterType.PARAMETER_DOUBLE_ARRAY}.get(
-        kinds.pop() if len(kinds) == 1 else None, ParameterType.PARAMETER_STRING_ARRAY)
-
-
-def service_class(type_name):
-    """
-    Import the Python class of a service type.
-
-    :param type_name: ``package/srv/Name``
-    :returns: the class
-    """
-    package, _, name = type_name.partition('/srv/')
-    return getattr(importlib.import_module(f'{package}.srv'), name)
-
-
-def service_schema(type_name):
-    """
-    Return the Foxglove schema of a service type (ros2msg text, CDR payloads).
-
-    :param type_name: e.g. ``std_srvs/srv/Trigger``
-    :returns: the :class:`foxglove.ServiceSchema`
-    """
-    request, response = SERVICE_DEFINITIONS[type_name]
-
-    def part(suffix, text):
-        return MessageSchema(encoding='cdr', schema=Schema(
-            name=f'{type_name}_{suffix}', encoding='ros2msg', data=text.encode()))
-    return ServiceSchema(name=type_name, request=part('Request', request),
-                         response=part('Response', response))
 
 
 def take_answer(client, sent, deadline):
@@ -225,10 +110,14 @@ class NodeBridge(ServerListener):
         with self.call_locks[client]:
             sent = set()
             for _ in range(CALL_ATTEMPTS):
-                with client.handle:
-                    sent.add(client.handle.send_request(request))
-                response = take_answer(client, sent,
-                                       time.monotonic() + self.config.call_timeout)
+                try:
+                    with client.handle:
+                        sent.add(client.handle.send_request(request))
+                    response = take_answer(client, sent,
+                                           time.monotonic() + self.config.call_timeout)
+                except InvalidHandle:
+                    raise CallError(f'{client.srv_name}: the live view is shutting down') \
+                        from None
                 if response is not None:
                     return response
                 self.node.get_logger().warning(

@@ -87,10 +87,10 @@ class MasterReferenceNode(TeleopNode):
             self.create_subscription(JointState, TOPICS['state'], self.on_state_bytes,
                                      input_qos(True), raw=True)
         else:
-            if not self.device:
-                self.first_state = self.create_subscription(
-                    JointState, TOPICS['state'], self.on_first_state_bytes, CONTROL_QOS,
-                    raw=True)
+            # with a device too (its points need no anchor): the plant's start gate then
+            # counts the same readers of the state whatever drives the master
+            self.first_state = self.create_subscription(
+                JointState, TOPICS['state'], self.on_first_state_bytes, CONTROL_QOS, raw=True)
             self.create_timer(self.period, self.on_tick, clock=self.steady)
 
     def apply(self, config):

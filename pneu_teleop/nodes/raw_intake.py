@@ -22,7 +22,7 @@ def _never_called(data):
 
 def intake_node(owner, suffix='intake'):
     """
-    Create the second node that holds an owner's raw subscriptions (never spun).
+    Create a second node of an owner that no executor spins (raw subscriptions, clients).
 
     :param owner: the owning node (its context, name and namespace are used)
     :param suffix: appended to the owner's name
