@@ -19,6 +19,7 @@ from pneu_teleop.core.config import load_scenarios, parse_override, with_overrid
 from pneu_teleop.core.errors import ConfigError
 from pneu_teleop.core.metrics import format_metric, METRIC_NAMES
 from pneu_teleop.core.simulation import CHANNEL_UNITS, simulate
+from pneu_teleop.interrupt import INTERRUPT
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
@@ -341,6 +342,8 @@ def main(argv=None, out=None):
     except KeyboardInterrupt:
         sys.stderr.write('pneu-teleop: interrupted\n')
         return EXIT_INTERRUPTED
+    finally:
+        INTERRUPT.await_forced_exit()  # a second Ctrl-C's exit code, 130, is the one
 
 
 if __name__ == '__main__':

@@ -32,6 +32,8 @@ class _Interrupted:
         self.write_fd = None
         self.cleanups = []  # run, newest first, before a forced exit
         self.force_exit = force_exit
+        self.forcing = threading.Event()  # the watcher has begun a forced exit
+        self.forced = threading.Event()   # ... and force_exit returned (a test's stand-in)
 
     def install(self):
         """Take SIGINT over (from the main thread only; elsewhere signals are not ours)."""
@@ -60,6 +62,7 @@ class _Interrupted:
                     return
 
     def _force(self):
+        self.forcing.set()
         sys.stderr.write('pneu-teleop: second Ctrl-C: killing the nodes and exiting now\n')
         try:
             for cleanup in reversed(list(self.cleanups)):
@@ -69,6 +72,16 @@ class _Interrupted:
                     sys.stderr.write(f'pneu-teleop: clean-up failed: {error}\n')
         finally:
             self.force_exit(130)  # whatever a clean-up raised
+            self.forced.set()
+
+    def await_forced_exit(self, timeout=60.0):
+        """
+        Let a forced exit that has begun end the process, rather than the main thread's return.
+
+        :param timeout: seconds to wait at most for the watcher
+        """
+        if self.forcing.is_set():
+            self.forced.wait(timeout)
 
     @contextlib.contextmanager
     def cleanup(self, function):

@@ -85,17 +85,17 @@ def stop_processes(processes):
     for group in (first, middle):
         for name in group:
             if processes[name].poll() is None:
-                os.killpg(processes[name].pid, signal.SIGINT)
+                _signal_session(processes[name], signal.SIGINT)
         for name in group:
             _exited_within(processes[name], GRACE / 2)
     for process in processes.values():
         if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
+            _signal_session(process, signal.SIGINT)
     deadline = time.monotonic() + GRACE
     killed = False
     for process in processes.values():
         if not _exited_within(process, max(0.1, deadline - time.monotonic())):
-            os.killpg(process.pid, signal.SIGKILL)
+            _signal_session(process, signal.SIGKILL)
             process.wait()
             killed = True
     if killed:
@@ -111,13 +111,24 @@ def kill_processes(processes):
     """
     running = [p for p in list(processes.values()) if p.poll() is None]  # another thread's
     for process in running:
-        try:
-            os.killpg(process.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            continue  # it ended meanwhile
+        _signal_session(process, signal.SIGKILL)
     for process in running:
         _exited_within(process, GRACE)  # fastdds shm clean skips live processes' files
     clean_shared_memory()
+
+
+def _signal_session(process, signum):
+    """
+    Signal a child's session; one that ended meanwhile is no error.
+
+    A child can exit between ``poll()`` and the signal, and a forced exit's thread kills the
+    sessions while the orderly stop goes on (a run under load once ended with "No such
+    process" instead of its exit code 130).
+    """
+    try:
+        os.killpg(process.pid, signum)
+    except ProcessLookupError:
+        return
 
 
 def clean_shared_memory():

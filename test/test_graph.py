@@ -228,6 +228,8 @@ def test_a_second_ctrl_c_forces_the_exit_after_the_clean_ups():
         signal.raise_signal(signal.SIGINT)
         wait_until(lambda: exits, 5.0, 'the forced exit')
         assert exits == [130] and order == ['nodes', 'hosts']
+        interrupt.await_forced_exit(timeout=5.0)  # the main thread defers to the watcher
+        assert interrupt.forced.is_set()
     finally:
         interrupt.restore()
     assert signal.getsignal(signal.SIGINT) is before
