@@ -1,8 +1,9 @@
 """
 Ctrl-C while a graph runs: a first one ends the run in order, a second one at once.
 
-Used by :mod:`pneu_teleop.graph_run` (its waits raise KeyboardInterrupt between spins) and
-by :mod:`pneu_teleop.graph_hosts` (the hosts are a clean-up of the forced exit).
+Used by :mod:`pneu_teleop.graph_run` (its waits raise KeyboardInterrupt between spins; the
+nodes are a clean-up of the forced exit), by :mod:`pneu_teleop.graph_hosts` (the hosts are
+one too) and by :mod:`pneu_teleop.cli` (its main thread leaves the exit to a forced one).
 """
 
 import contextlib
